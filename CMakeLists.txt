@@ -1,0 +1,118 @@
+cmake_minimum_required(VERSION 3.18)
+project(FusionDepth VERSION 0.1.0 LANGUAGES CXX)
+
+option(FD_BUILD_TESTS "Build the GoogleTest suites" ON)
+option(FD_BUILD_BENCH "Build the benchmarks under bench/" ON)
+option(FD_USE_PCH "Precompile <torch/torch.h> (much faster builds on few cores)" ON)
+option(FD_USE_TCMALLOC "Link tcmalloc_minimal into the executables" ON)
+
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+
+include(GNUInstallDirs)
+include(CMakePackageConfigHelpers)
+list(APPEND CMAKE_MODULE_PATH "${CMAKE_CURRENT_SOURCE_DIR}/cmake")
+include(FusionDepthHelpers)
+
+find_package(Torch REQUIRED)
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs videoio)
+find_package(yaml-cpp REQUIRED)
+find_package(CLI11 REQUIRED)
+find_package(Threads REQUIRED)
+if(FD_USE_TCMALLOC)
+  find_library(FD_TCMALLOC_LIBRARY NAMES tcmalloc_minimal REQUIRED)
+endif()
+
+# ---------------------------------------------------------------------------------------------
+# Library
+set(FD_SOURCES
+  src/core/progress.cpp
+  src/core/runtime.cpp
+  src/config/config.cpp
+  src/data/options.cpp
+  src/nets/options.cpp
+  src/train/options.cpp
+  src/eval/options.cpp
+  src/geometry/camera.cpp
+  src/geometry/se3.cpp
+  src/geometry/projection.cpp
+  src/io/image.cpp
+  src/io/npy.cpp
+  src/io/pfm.cpp
+  src/io/colormap.cpp
+  src/io/ply.cpp
+  src/io/text.cpp
+  src/data/sample.cpp
+  src/data/kitti_odometry.cpp
+  src/data/velodyne.cpp
+  src/data/loader.cpp
+  src/data/synthetic.cpp
+  src/data/synthetic_scene.cpp
+  src/eval/metrics.cpp
+  src/eval/evaluate.cpp
+)
+add_library(fusiondepth SHARED ${FD_SOURCES})
+add_library(fusiondepth::fusiondepth ALIAS fusiondepth)
+target_compile_features(fusiondepth PUBLIC cxx_std_17)
+set_target_properties(fusiondepth PROPERTIES CXX_EXTENSIONS OFF EXPORT_NAME fusiondepth DEFINE_SYMBOL ""
+                                             VERSION ${PROJECT_VERSION} SOVERSION 0)
+target_include_directories(fusiondepth PUBLIC
+  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
+  $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>
+  PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
+# Torch's imported targets carry absolute include paths and flags; link them publicly because the
+# public headers use torch::Tensor.
+target_link_libraries(fusiondepth
+  PUBLIC ${TORCH_LIBRARIES}
+  PRIVATE ${OpenCV_LIBS} yaml-cpp Threads::Threads)
+target_compile_options(fusiondepth PRIVATE -Wall -Wextra -Wno-unused-parameter)
+if(FD_USE_PCH)
+  target_precompile_headers(fusiondepth PRIVATE <torch/torch.h>)
+endif()
+
+# ---------------------------------------------------------------------------------------------
+# Program
+add_executable(fusiondepth_cli
+  apps/fusiondepth.cpp
+  apps/cmd_make_synthetic.cpp
+  apps/cmd_velodyne_to_depth.cpp
+  apps/cmd_evaluate.cpp
+)
+set_target_properties(fusiondepth_cli PROPERTIES OUTPUT_NAME fusiondepth
+                      INSTALL_RPATH "$ORIGIN/../${CMAKE_INSTALL_LIBDIR}")
+target_link_libraries(fusiondepth_cli PRIVATE fusiondepth CLI11::CLI11)
+# -fPIC (not -fPIE) so the library's precompiled header can be reused.
+target_compile_options(fusiondepth_cli PRIVATE -fPIC)
+if(FD_USE_PCH)
+  target_precompile_headers(fusiondepth_cli REUSE_FROM fusiondepth)
+endif()
+fd_link_allocator(fusiondepth_cli)
+
+# ---------------------------------------------------------------------------------------------
+# Install + package config (install tree and build tree)
+install(TARGETS fusiondepth fusiondepth_cli EXPORT FusionDepthTargets
+  LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR}
+  ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
+  RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+install(DIRECTORY include/fusiondepth DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+set(FD_CMAKE_DIR ${CMAKE_INSTALL_LIBDIR}/cmake/FusionDepth)
+install(EXPORT FusionDepthTargets NAMESPACE fusiondepth:: DESTINATION ${FD_CMAKE_DIR})
+configure_package_config_file(cmake/FusionDepthConfig.cmake.in
+  ${CMAKE_CURRENT_BINARY_DIR}/FusionDepthConfig.cmake INSTALL_DESTINATION ${FD_CMAKE_DIR})
+write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/FusionDepthConfigVersion.cmake
+  COMPATIBILITY SameMinorVersion)
+install(FILES ${CMAKE_CURRENT_BINARY_DIR}/FusionDepthConfig.cmake
+              ${CMAKE_CURRENT_BINARY_DIR}/FusionDepthConfigVersion.cmake
+        DESTINATION ${FD_CMAKE_DIR})
+export(EXPORT FusionDepthTargets NAMESPACE fusiondepth::
+       FILE ${CMAKE_CURRENT_BINARY_DIR}/FusionDepthTargets.cmake)
+
+# ---------------------------------------------------------------------------------------------
+if(FD_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()
+if(FD_BUILD_BENCH)
+  add_subdirectory(bench)
+endif()

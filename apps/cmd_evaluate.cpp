@@ -1,0 +1,58 @@
+#include <cstdio>
+#include <memory>
+
+#include "commands.h"
+#include "fusiondepth/core/check.h"
+#include "fusiondepth/eval/evaluate.h"
+#include "fusiondepth/io/text.h"
+
+namespace fd::apps {
+
+Runner add_evaluate(CLI::App& app) {
+  struct Args {
+    std::string pred_dir, gt_dir, json, csv, config, mode;
+    bool constant_baseline = false;
+    eval::DepthErrorOptions metrics;
+  };
+  auto args = std::make_shared<Args>();
+  app.add_option("--pred-dir", args->pred_dir, "Predicted depth: NNNNNN.png (16-bit) or NNNNNN.npy");
+  app.add_option("--gt-dir", args->gt_dir, "Ground-truth depth: NNNNNN.png (16-bit, depth*256)");
+  app.add_flag("--median-scaling", args->metrics.median_scaling, "Per-image median scaling");
+  app.add_option("--min-depth", args->metrics.min_depth, "Minimum valid depth (m)")->capture_default_str();
+  app.add_option("--max-depth", args->metrics.max_depth, "Maximum depth / cap (m)")->capture_default_str();
+  app.add_flag("--constant-baseline", args->constant_baseline,
+               "Evaluate the per-image constant-depth baseline (median GT depth) instead of --pred-dir");
+  app.add_option("--json", args->json, "Write the metrics as JSON");
+  app.add_option("--csv", args->csv, "Write per-frame metrics as CSV");
+  app.add_option("--config", args->config, "Config file (model evaluation: not in this build yet)");
+  app.add_option("--mode", args->mode, "mono | mvs | fused (not in this build yet)");
+  return [=] {
+    FD_CHECK_ARG(args->config.empty() && args->mode.empty(),
+                 "evaluate --config/--mode evaluates trained models, which this build does not "
+                 "have yet; use --pred-dir DIR --gt-dir DIR");
+    FD_CHECK_ARG(!args->gt_dir.empty(), "evaluate needs --gt-dir");
+    FD_CHECK_ARG(args->constant_baseline != !args->pred_dir.empty(),
+                 "evaluate needs exactly one of --pred-dir and --constant-baseline");
+    if (args->constant_baseline) args->metrics.median_scaling = true;
+    const auto result =
+        args->constant_baseline
+            ? eval::evaluate_constant_baseline(args->gt_dir, args->metrics)
+            : eval::evaluate_directories(args->pred_dir, args->gt_dir, args->metrics);
+    std::printf("%s\n%s\n", eval::table_header().c_str(),
+                eval::table_row(result.mean, args->constant_baseline ? "constant (median GT)"
+                                                                     : "predictions")
+                    .c_str());
+    std::printf("frames: %zu, skipped (no valid GT): %lld, median scaling: %s\n",
+                result.frames.size(), static_cast<long long>(result.skipped_no_gt),
+                args->metrics.median_scaling ? "on" : "off");
+    if (!args->json.empty()) {
+      io::write_file_atomic(args->json,
+                            eval::errors_json(result.mean, static_cast<int64_t>(result.frames.size()),
+                                              args->metrics.median_scaling) + "\n");
+    }
+    if (!args->csv.empty()) eval::write_frame_csv(args->csv, result.frames);
+    return 0;
+  };
+}
+
+}  // namespace fd::apps

@@ -1,0 +1,42 @@
+// fusiondepth: one program, COLMAP-style subcommands. Errors are caught here once, printed as one
+// line, and turned into exit code 1.
+#include <cstdio>
+#include <exception>
+#include <map>
+#include <string>
+
+#include "commands.h"
+#include "fusiondepth/core/runtime.h"
+
+int main(int argc, char** argv) {
+  CLI::App app{"FusionDepth: self-supervised monocular depth refined by multi-view stereo through "
+               "Bayesian fusion"};
+  app.require_subcommand(1);
+  app.set_version_flag("--version", "fusiondepth 0.1.0");
+  std::map<CLI::App*, fd::apps::Runner> runners;
+  auto add = [&](const char* name, const char* help, fd::apps::Runner (*reg)(CLI::App&)) {
+    CLI::App* sub = app.add_subcommand(name, help);
+    runners[sub] = reg(*sub);
+  };
+  add("make_synthetic", "Render a synthetic dataset in the KITTI odometry (or DTU) layout",
+      fd::apps::add_make_synthetic);
+  add("velodyne_to_depth", "Ground-truth depth maps (depth_2) from velodyne scans",
+      fd::apps::add_velodyne_to_depth);
+  add("evaluate", "Depth metrics (the paper's table) of predictions against ground truth",
+      fd::apps::add_evaluate);
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e);
+  }
+  try {
+    fd::core::set_num_threads(0);  // all hardware threads unless a command's config says otherwise
+    for (auto& [sub, run] : runners) {
+      if (sub->parsed()) return run();
+    }
+    return 1;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "fusiondepth: error: %s\n", e.what());
+    return 1;
+  }
+}

@@ -1,0 +1,11 @@
+find_package(benchmark REQUIRED)
+foreach(name bench_render bench_loader)
+  add_executable(${name} ${name}.cpp)
+  target_link_libraries(${name} PRIVATE fusiondepth benchmark::benchmark ${OpenCV_LIBS})
+  # -fPIC (not -fPIE) so the library's precompiled header can be reused.
+  target_compile_options(${name} PRIVATE -fPIC)
+  if(FD_USE_PCH)
+    target_precompile_headers(${name} REUSE_FROM fusiondepth)
+  endif()
+  fd_link_allocator(${name})
+endforeach()

@@ -1,0 +1,45 @@
+// The project's configuration: YAML -> typed option structs. This is the only place YAML is
+// parsed. Unknown keys and wrong types are errors naming the key; `--set a.b=value` overrides any
+// key; a resolved config written with to_yaml reads back identical.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "fusiondepth/data/options.h"
+#include "fusiondepth/eval/options.h"
+#include "fusiondepth/nets/options.h"
+#include "fusiondepth/train/options.h"
+
+namespace fd::config {
+
+struct ModelConfig {
+  nets::PoseOptions pose;
+};
+
+struct Config {
+  data::DatasetOptions data;
+  ModelConfig model;
+  train::TrainOptions train;
+  eval::EvalOptions eval;
+
+  // Checks every section; throws std::invalid_argument naming the key, value and rule.
+  void Check() const;
+};
+
+// Parses YAML text (source names the file in messages), applies "key.path=value" overrides and
+// checks the result. Values of overrides are YAML ("[00, 01]", "true", "1e-4"); list keys also
+// take comma-separated items ("00,01").
+Config parse_config(const std::string& yaml_text, const std::vector<std::string>& overrides = {},
+                    const std::string& source = "<config>");
+
+// Reads and parses a YAML file; a missing file is a FileError naming it.
+Config load_config(const std::string& path, const std::vector<std::string>& overrides = {});
+
+// The complete resolved config (every key, defaults included) as YAML.
+std::string to_yaml(const Config& config);
+
+// Writes to_yaml(config) atomically.
+void save_config(const std::string& path, const Config& config);
+
+}  // namespace fd::config

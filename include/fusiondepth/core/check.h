@@ -1,0 +1,44 @@
+// Errors and checks. Everything that can go wrong with input data, files or options throws;
+// `main` catches once, prints one line and exits non-zero. Tensor contracts use TORCH_CHECK.
+#pragma once
+
+#include <sstream>
+#include <stdexcept>
+#include <string>
+#include <utility>
+
+namespace fd::core {
+
+// Concatenates the arguments with operator<< into one string.
+template <typename... Args>
+std::string str_cat(Args&&... args) {
+  std::ostringstream stream;
+  (stream << ... << std::forward<Args>(args));
+  return stream.str();
+}
+
+// A file that is missing, unreadable or malformed. The message names the path (and line).
+class FileError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+}  // namespace fd::core
+
+// Throws std::runtime_error with the message built from the remaining arguments.
+#define FD_CHECK(cond, ...)                                                  \
+  do {                                                                       \
+    if (!(cond)) throw std::runtime_error(::fd::core::str_cat(__VA_ARGS__)); \
+  } while (false)
+
+// Throws std::invalid_argument: for bad options, config values and command-line arguments.
+#define FD_CHECK_ARG(cond, ...)                                                  \
+  do {                                                                           \
+    if (!(cond)) throw std::invalid_argument(::fd::core::str_cat(__VA_ARGS__)); \
+  } while (false)
+
+// Throws fd::core::FileError: for missing or malformed files. Name the path in the message.
+#define FD_CHECK_FILE(cond, ...)                                                \
+  do {                                                                          \
+    if (!(cond)) throw ::fd::core::FileError(::fd::core::str_cat(__VA_ARGS__)); \
+  } while (false)

@@ -1,0 +1,34 @@
+// Options of the datasets (the `data` config section).
+#pragma once
+
+#include <string>
+#include <vector>
+
+namespace fd::data {
+
+struct DatasetOptions {
+  // Dataset root in the KITTI odometry layout (sequences/SS/..., poses/SS.txt).
+  std::string root = "data/synthetic";
+  // Network input resolution (pixels); images are resized to it and K is scaled with them.
+  int height = 192;
+  int width = 640;
+  // Two-digit sequence ids ("00".."21") for training and testing.
+  std::vector<std::string> train_sequences = {"00"};
+  std::vector<std::string> test_sequences = {"09"};
+  // Frame offsets of a sample; the first must be 0 (the target frame).
+  std::vector<int> frame_ids = {0, -1, 1};
+  // "calib": K from the sequence's P2 scaled to (width, height); "monodepth2": Monodepth2's
+  // fixed KITTI K.
+  std::string intrinsics = "calib";
+  // Ground-truth depth folder inside each sequence (16-bit PNG, depth*256).
+  std::string depth_dir = "depth_2";
+  // Loader worker threads.
+  int num_workers = 2;
+
+  void Check() const;
+};
+
+// True when `id` is a two-digit sequence id such as "07".
+bool is_sequence_id(const std::string& id);
+
+}  // namespace fd::data

@@ -1,0 +1,54 @@
+// Depth metrics exactly as Monodepth2's compute_errors, the paper's table and its JSON.
+#pragma once
+
+#include <torch/types.h>
+
+#include <cstdint>
+#include <string>
+
+namespace fd::eval {
+
+struct DepthErrorOptions {
+  // Valid ground truth: min_depth < gt < max_depth (metres).
+  double min_depth = 1e-3;
+  double max_depth = 80.0;
+  // Multiply the prediction by median(gt)/median(pred) over the valid pixels first.
+  bool median_scaling = false;
+};
+
+struct DepthErrors {
+  double abs_rel = 0, sq_rel = 0, rmse = 0, rmse_log = 0, a1 = 0, a2 = 0, a3 = 0;
+  int64_t num_pixels = 0;  // valid pixels used
+  double scale = 1.0;      // median-scaling ratio applied (1 without)
+};
+
+// pred, gt: [H,W] metres (the same size); gt <= 0 is invalid. Applies the validity range, the
+// optional per-image median scaling (the median of an even count is the mean of the two middle
+// values, as numpy's), then clamps the prediction to [min_depth, max_depth]. Throws when no pixel
+// is valid.
+DepthErrors compute_depth_errors(const torch::Tensor& pred, const torch::Tensor& gt,
+                                 const DepthErrorOptions& options);
+
+// Per-image errors averaged over images.
+class ErrorAccumulator {
+ public:
+  void add(const DepthErrors& errors);
+  DepthErrors mean() const;
+  int64_t count() const { return count_; }
+
+ private:
+  DepthErrors sum_{};
+  int64_t count_ = 0;
+};
+
+// The paper's table: a header line and one row per call ("abs_rel | sq_rel | ..." style).
+std::string table_header();
+std::string table_row(const DepthErrors& errors, const std::string& label = "");
+
+// {"abs_rel":..,"sq_rel":..,"rmse":..,"rmse_log":..,"a1":..,"a2":..,"a3":..,"frames":N,
+//  "median_scaling":bool} followed by `extra_fields` (already formatted "\"k\":v" pairs,
+//  comma-separated) when given.
+std::string errors_json(const DepthErrors& errors, int64_t frames, bool median_scaling,
+                        const std::string& extra_fields = "");
+
+}  // namespace fd::eval

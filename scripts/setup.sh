@@ -1,0 +1,45 @@
+#!/usr/bin/env bash
+# Installs the Debian packages FusionDepth needs (apt-get update only when something is missing),
+# then configures and builds the Release build in build/. Idempotent: a second run only rebuilds
+# what changed.
+#   scripts/setup.sh [--no-build] [extra cmake -D options...]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+PACKAGES=(
+  cmake g++ ninja-build pkg-config
+  libtorch-dev          # LibTorch 1.13 (CPU)
+  libgloo-dev           # needed by the c10d Gloo headers
+  libopenblas0-openmp   # without it Debian's libtorch uses reference BLAS (~40x slower sgemm)
+  libgoogle-perftools-dev  # tcmalloc_minimal
+  libopencv-dev libeigen3-dev libyaml-cpp-dev libcli11-dev
+  libgtest-dev libgmock-dev libbenchmark-dev
+)
+
+missing=()
+for p in "${PACKAGES[@]}"; do
+  if ! dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed"; then
+    missing+=("$p")
+  fi
+done
+if [ ${#missing[@]} -gt 0 ]; then
+  echo "setup: installing ${missing[*]}"
+  SUDO=""
+  if [ "$(id -u)" -ne 0 ]; then SUDO="sudo"; fi
+  $SUDO apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}"
+fi
+
+build=1
+if [ "${1:-}" = "--no-build" ]; then build=0; shift; fi
+[ $build -eq 1 ] || exit 0
+
+JOBS="${FD_JOBS:-2}"
+if [ ! -f build/CMakeCache.txt ]; then
+  cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=Release "$@"
+elif [ $# -gt 0 ]; then
+  cmake -S . -B build "$@"
+fi
+start=$(date +%s)
+cmake --build build -j "$JOBS"
+echo "setup: build finished in $(( $(date +%s) - start )) s"

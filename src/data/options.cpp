@@ -1,0 +1,40 @@
+#include "fusiondepth/data/options.h"
+
+#include <algorithm>
+#include <cctype>
+
+#include "fusiondepth/core/check.h"
+
+namespace fd::data {
+
+bool is_sequence_id(const std::string& id) {
+  return id.size() == 2 && std::isdigit(static_cast<unsigned char>(id[0])) &&
+         std::isdigit(static_cast<unsigned char>(id[1]));
+}
+
+void DatasetOptions::Check() const {
+  FD_CHECK_ARG(!root.empty(), "data.root must not be empty");
+  FD_CHECK_ARG(height >= 32 && height % 32 == 0, "data.height must be a positive multiple of 32, got ",
+               height);
+  FD_CHECK_ARG(width >= 32 && width % 32 == 0, "data.width must be a positive multiple of 32, got ",
+               width);
+  for (const auto* list : {&train_sequences, &test_sequences}) {
+    for (const auto& id : *list) {
+      FD_CHECK_ARG(is_sequence_id(id), "data.", list == &train_sequences ? "train" : "test",
+                   "_sequences: sequence ids are two-digit strings such as '07', got '", id, "'");
+    }
+  }
+  FD_CHECK_ARG(!frame_ids.empty() && frame_ids[0] == 0,
+               "data.frame_ids must start with 0 (the target frame)");
+  for (size_t i = 0; i < frame_ids.size(); ++i) {
+    FD_CHECK_ARG(std::count(frame_ids.begin(), frame_ids.end(), frame_ids[i]) == 1,
+                 "data.frame_ids must not repeat an offset, got ", frame_ids[i], " twice");
+  }
+  FD_CHECK_ARG(intrinsics == "calib" || intrinsics == "monodepth2",
+               "data.intrinsics must be 'calib' or 'monodepth2', got '", intrinsics, "'");
+  FD_CHECK_ARG(!depth_dir.empty(), "data.depth_dir must not be empty");
+  FD_CHECK_ARG(num_workers >= 0 && num_workers <= 64, "data.num_workers must be in [0, 64], got ",
+               num_workers);
+}
+
+}  // namespace fd::data

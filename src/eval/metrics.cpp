@@ -1,0 +1,117 @@
+#include "fusiondepth/eval/metrics.h"
+
+#include <torch/torch.h>
+
+#include <cmath>
+#include <cstdio>
+
+#include "fusiondepth/core/check.h"
+
+namespace fd::eval {
+
+namespace {
+
+// numpy.median: the mean of the two middle values for an even count.
+double numpy_median(const torch::Tensor& values) {
+  auto sorted = std::get<0>(values.sort());
+  const int64_t n = sorted.size(0);
+  if (n % 2 == 1) return sorted[n / 2].item<double>();
+  return 0.5 * (sorted[n / 2 - 1].item<double>() + sorted[n / 2].item<double>());
+}
+
+}  // namespace
+
+DepthErrors compute_depth_errors(const torch::Tensor& pred, const torch::Tensor& gt,
+                                 const DepthErrorOptions& options) {
+  TORCH_CHECK(pred.dim() == 2 && gt.dim() == 2, "pred and gt must be [H,W], got ", pred.sizes(),
+              " and ", gt.sizes());
+  TORCH_CHECK(pred.sizes() == gt.sizes(), "pred ", pred.sizes(), " and gt ", gt.sizes(),
+              " must have the same size (resize the prediction to the ground truth first)");
+  FD_CHECK_ARG(options.min_depth > 0 && options.max_depth > options.min_depth,
+               "invalid depth range [", options.min_depth, ", ", options.max_depth, "]");
+  auto g = gt.detach().to(torch::kCPU, torch::kFloat64);
+  auto p = pred.detach().to(torch::kCPU, torch::kFloat64);
+  auto mask = (g > options.min_depth) & (g < options.max_depth);
+  g = g.masked_select(mask);
+  p = p.masked_select(mask);
+  DepthErrors e;
+  e.num_pixels = g.size(0);
+  FD_CHECK_ARG(e.num_pixels > 0, "no valid ground-truth pixel in (", options.min_depth, ", ",
+               options.max_depth, ")");
+  FD_CHECK_ARG(torch::isfinite(p).all().item<bool>(), "the prediction has non-finite values");
+  if (options.median_scaling) {
+    const double mp = numpy_median(p);
+    FD_CHECK_ARG(mp > 0, "median scaling: the median prediction is not positive (", mp, ")");
+    e.scale = numpy_median(g) / mp;
+    p = p * e.scale;
+  }
+  p = p.clamp(options.min_depth, options.max_depth);
+  auto thresh = torch::max(g / p, p / g);
+  e.a1 = (thresh < 1.25).to(torch::kFloat64).mean().item<double>();
+  e.a2 = (thresh < 1.25 * 1.25).to(torch::kFloat64).mean().item<double>();
+  e.a3 = (thresh < 1.25 * 1.25 * 1.25).to(torch::kFloat64).mean().item<double>();
+  auto diff = g - p;
+  e.rmse = (diff * diff).mean().sqrt().item<double>();
+  auto log_diff = g.log() - p.log();
+  e.rmse_log = (log_diff * log_diff).mean().sqrt().item<double>();
+  e.abs_rel = (diff.abs() / g).mean().item<double>();
+  e.sq_rel = (diff * diff / g).mean().item<double>();
+  return e;
+}
+
+void ErrorAccumulator::add(const DepthErrors& e) {
+  sum_.abs_rel += e.abs_rel;
+  sum_.sq_rel += e.sq_rel;
+  sum_.rmse += e.rmse;
+  sum_.rmse_log += e.rmse_log;
+  sum_.a1 += e.a1;
+  sum_.a2 += e.a2;
+  sum_.a3 += e.a3;
+  sum_.num_pixels += e.num_pixels;
+  sum_.scale += e.scale;
+  ++count_;
+}
+
+DepthErrors ErrorAccumulator::mean() const {
+  FD_CHECK_ARG(count_ > 0, "no frame was evaluated");
+  DepthErrors m = sum_;
+  const double n = static_cast<double>(count_);
+  m.abs_rel /= n;
+  m.sq_rel /= n;
+  m.rmse /= n;
+  m.rmse_log /= n;
+  m.a1 /= n;
+  m.a2 /= n;
+  m.a3 /= n;
+  m.scale /= n;
+  return m;
+}
+
+std::string table_header() {
+  char buffer[256];
+  std::snprintf(buffer, sizeof(buffer), "%-28s %8s %8s %8s %8s %8s %8s %8s", "", "abs_rel", "sq_rel",
+                "rmse", "rmse_log", "d<1.25", "d<1.25^2", "d<1.25^3");
+  return buffer;
+}
+
+std::string table_row(const DepthErrors& e, const std::string& label) {
+  char buffer[256];
+  std::snprintf(buffer, sizeof(buffer), "%-28s %8.3f %8.3f %8.3f %8.3f %8.3f %8.3f %8.3f",
+                label.c_str(), e.abs_rel, e.sq_rel, e.rmse, e.rmse_log, e.a1, e.a2, e.a3);
+  return buffer;
+}
+
+std::string errors_json(const DepthErrors& e, int64_t frames, bool median_scaling,
+                        const std::string& extra_fields) {
+  char buffer[512];
+  std::snprintf(buffer, sizeof(buffer),
+                "{\"abs_rel\":%.9g,\"sq_rel\":%.9g,\"rmse\":%.9g,\"rmse_log\":%.9g,\"a1\":%.9g,"
+                "\"a2\":%.9g,\"a3\":%.9g,\"frames\":%lld,\"median_scaling\":%s",
+                e.abs_rel, e.sq_rel, e.rmse, e.rmse_log, e.a1, e.a2, e.a3,
+                static_cast<long long>(frames), median_scaling ? "true" : "false");
+  std::string out = buffer;
+  if (!extra_fields.empty()) out += "," + extra_fields;
+  return out + "}";
+}
+
+}  // namespace fd::eval

@@ -1,0 +1,121 @@
+#include "fusiondepth/io/image.h"
+
+#include <torch/torch.h>
+
+#include <filesystem>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "fusiondepth/core/check.h"
+#include "fusiondepth/io/text.h"
+
+namespace fd::io {
+
+namespace {
+
+cv::Mat imread_checked(const std::string& path, int flags) {
+  FD_CHECK_FILE(std::filesystem::exists(path), "image not found: ", path);
+  cv::Mat image;
+  try {
+    image = cv::imread(path, flags);
+  } catch (const cv::Exception& e) {
+    FD_CHECK_FILE(false, "cannot decode image ", path, ": ", e.what());
+  }
+  FD_CHECK_FILE(!image.empty(), "cannot decode image ", path, " (missing, empty, truncated or not an image)");
+  return image;
+}
+
+void imwrite_checked(const std::string& path, const cv::Mat& image) {
+  const std::filesystem::path p(path);
+  if (p.has_parent_path()) create_directories(p.parent_path().string());
+  bool ok = false;
+  try {
+    ok = cv::imwrite(path, image);
+  } catch (const cv::Exception& e) {
+    FD_CHECK_FILE(false, "cannot write image ", path, ": ", e.what());
+  }
+  FD_CHECK_FILE(ok, "cannot write image ", path);
+}
+
+}  // namespace
+
+ImageSize read_image_size(const std::string& path) {
+  const cv::Mat image = imread_checked(path, cv::IMREAD_UNCHANGED);
+  return {image.cols, image.rows};
+}
+
+torch::Tensor read_rgb(const std::string& path, int height, int width, ImageSize* native) {
+  cv::Mat bgr = imread_checked(path, cv::IMREAD_COLOR);
+  if (native != nullptr) *native = {bgr.cols, bgr.rows};
+  FD_CHECK_FILE(bgr.depth() == CV_8U, "expected an 8-bit colour image: ", path);
+  if (height > 0 && width > 0 && (bgr.rows != height || bgr.cols != width)) {
+    const bool shrink = width < bgr.cols && height < bgr.rows;
+    cv::Mat resized;
+    cv::resize(bgr, resized, cv::Size(width, height), 0, 0,
+               shrink ? cv::INTER_AREA : cv::INTER_LINEAR);
+    bgr = resized;
+  }
+  cv::Mat rgb;
+  cv::cvtColor(bgr, rgb, cv::COLOR_BGR2RGB);
+  auto t = torch::from_blob(rgb.data, {rgb.rows, rgb.cols, 3}, torch::kUInt8);
+  return t.permute({2, 0, 1}).to(torch::kFloat32).div_(255.0).contiguous();
+}
+
+void write_rgb(const std::string& path, const torch::Tensor& rgb) {
+  TORCH_CHECK(rgb.dim() == 3 && rgb.size(0) == 3, "write_rgb expects [3,H,W], got ", rgb.sizes());
+  auto hwc = (rgb.detach().to(torch::kCPU, torch::kFloat32).clamp(0, 1) * 255.0)
+                 .round()
+                 .to(torch::kUInt8)
+                 .permute({1, 2, 0})
+                 .contiguous();
+  cv::Mat image(static_cast<int>(hwc.size(0)), static_cast<int>(hwc.size(1)), CV_8UC3,
+                hwc.data_ptr<uint8_t>());
+  cv::Mat bgr;
+  cv::cvtColor(image, bgr, cv::COLOR_RGB2BGR);
+  imwrite_checked(path, bgr);
+}
+
+torch::Tensor read_depth_png(const std::string& path) {
+  const cv::Mat image = imread_checked(path, cv::IMREAD_UNCHANGED);
+  FD_CHECK_FILE(image.depth() == CV_16U && image.channels() == 1,
+                "expected a 16-bit single-channel depth PNG (depth*256): ", path, " has ",
+                image.channels(), " channel(s) of ", image.depth() == CV_8U ? "8" : "other", "-bit");
+  cv::Mat depth;
+  image.convertTo(depth, CV_32F, 1.0 / 256.0);
+  return torch::from_blob(depth.data, {depth.rows, depth.cols}, torch::kFloat32).clone();
+}
+
+void write_depth_png(const std::string& path, const torch::Tensor& depth) {
+  TORCH_CHECK(depth.dim() == 2, "write_depth_png expects [H,W], got ", depth.sizes());
+  auto d = depth.detach().to(torch::kCPU, torch::kFloat64);
+  d = torch::where(torch::isfinite(d) & (d > 0), d, torch::zeros_like(d));
+  auto v = (d * 256.0).round().clamp(0, 65535).to(torch::kInt32).contiguous();
+  cv::Mat image(static_cast<int>(v.size(0)), static_cast<int>(v.size(1)), CV_32S, v.data_ptr<int>());
+  cv::Mat out;
+  image.convertTo(out, CV_16U);
+  imwrite_checked(path, out);
+}
+
+torch::Tensor read_gray_u8(const std::string& path) {
+  const cv::Mat image = imread_checked(path, cv::IMREAD_UNCHANGED);
+  FD_CHECK_FILE(image.depth() == CV_8U && image.channels() == 1,
+                "expected an 8-bit single-channel PNG: ", path);
+  return torch::from_blob(const_cast<uint8_t*>(image.ptr<uint8_t>()), {image.rows, image.cols},
+                          torch::kUInt8)
+      .clone();
+}
+
+torch::Tensor resize_depth(const torch::Tensor& depth, int height, int width) {
+  TORCH_CHECK(depth.dim() == 2, "resize_depth expects [H,W], got ", depth.sizes());
+  if (depth.size(0) == height && depth.size(1) == width) return depth;
+  namespace F = torch::nn::functional;
+  return F::interpolate(depth.unsqueeze(0).unsqueeze(0),
+                        F::InterpolateFuncOptions()
+                            .size(std::vector<int64_t>{height, width})
+                            .mode(torch::kBilinear)
+                            .align_corners(false))
+      .squeeze(0)
+      .squeeze(0);
+}
+
+}  // namespace fd::io

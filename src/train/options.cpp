@@ -1,0 +1,22 @@
+#include "fusiondepth/train/options.h"
+
+#include <cmath>
+
+#include "fusiondepth/core/check.h"
+
+namespace fd::train {
+
+void TrainOptions::Check() const {
+  FD_CHECK_ARG(!out_dir.empty(), "train.out_dir must not be empty");
+  FD_CHECK_ARG(batch_size >= 1, "train.batch_size must be >= 1, got ", batch_size);
+  FD_CHECK_ARG(epochs >= 1, "train.epochs must be >= 1, got ", epochs);
+  FD_CHECK_ARG(num_steps >= 0, "train.num_steps must be >= 0 (0 = use epochs), got ", num_steps);
+  FD_CHECK_ARG(std::isfinite(lr) && lr > 0, "train.lr must be a positive number, got ", lr);
+  FD_CHECK_ARG(threads >= 0, "train.threads must be >= 0 (0 = all hardware threads), got ", threads);
+  const bool cuda_n = device.rfind("cuda:", 0) == 0 && device.size() > 5 &&
+                      device.find_first_not_of("0123456789", 5) == std::string::npos;
+  FD_CHECK_ARG(device == "auto" || device == "cpu" || device == "cuda" || cuda_n,
+               "train.device must be auto, cpu, cuda or cuda:N, got '", device, "'");
+}
+
+}  // namespace fd::train

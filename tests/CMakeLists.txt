@@ -1,0 +1,44 @@
+find_package(GTest REQUIRED)
+include(GoogleTest)
+
+# One test executable (linking against LibTorch is slow on 2 cores); ctest still gets one entry
+# per test through gtest_discover_tests.
+add_executable(fusiondepth_tests
+  main.cpp
+  test_utils.cpp
+  core/core_test.cpp
+  config/config_test.cpp
+  geometry/geometry_test.cpp
+  io/io_test.cpp
+  data/kitti_odometry_test.cpp
+  data/loader_test.cpp
+  data/velodyne_test.cpp
+  data/synthetic_test.cpp
+  eval/metrics_test.cpp
+)
+target_include_directories(fusiondepth_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(fusiondepth_tests PRIVATE fusiondepth GTest::gtest ${OpenCV_LIBS} Threads::Threads)
+# -fPIC (not -fPIE) so the library's precompiled header can be reused.
+target_compile_options(fusiondepth_tests PRIVATE -fPIC)
+if(FD_USE_PCH)
+  target_precompile_headers(fusiondepth_tests REUSE_FROM fusiondepth)
+endif()
+fd_link_allocator(fusiondepth_tests)
+gtest_discover_tests(fusiondepth_tests DISCOVERY_MODE PRE_TEST DISCOVERY_TIMEOUT 120
+                     PROPERTIES ENVIRONMENT "FD_SOURCE_DIR=${PROJECT_SOURCE_DIR}")
+
+# The command line, end to end: synthetic data -> evaluate, and bad input -> one-line errors.
+add_test(NAME cli.make_synthetic_evaluate
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli_test.sh $<TARGET_FILE:fusiondepth_cli>
+                 ${CMAKE_CURRENT_BINARY_DIR}/cli_work)
+
+# Packaging: a tiny consumer project finds the package from the install tree and the build tree.
+foreach(route install build)
+  add_test(NAME package.find_package_${route}
+           COMMAND ${CMAKE_COMMAND} -DROUTE=${route} -DBUILD_DIR=${PROJECT_BINARY_DIR}
+                   -DSOURCE_DIR=${CMAKE_CURRENT_SOURCE_DIR}/consumer
+                   -DWORK_DIR=${CMAKE_CURRENT_BINARY_DIR}/package_${route}
+                   -DGENERATOR=${CMAKE_GENERATOR}
+                   -P ${CMAKE_CURRENT_SOURCE_DIR}/package_test.cmake)
+  set_tests_properties(package.find_package_${route} PROPERTIES TIMEOUT 900)
+endforeach()

@@ -1,0 +1,56 @@
+#!/usr/bin/env bash
+# End-to-end test of the command line: make_synthetic -> evaluate against itself (zeros and ones),
+# velodyne_to_depth, and bad input -> one line naming the problem, exit code 1.
+#   cli_test.sh FUSIONDEPTH_BINARY WORK_DIR
+set -u
+bin="$1"
+work="$2"
+rm -rf "$work"
+mkdir -p "$work"
+fail=0
+check() {  # check NAME CONDITION...
+  local name="$1"; shift
+  if "$@"; then echo "ok: $name"; else echo "FAILED: $name"; fail=1; fi
+}
+
+"$bin" make_synthetic --out "$work/data" --sequences 00,09 --frames 6 --height 64 --width 192 \
+  --seed 3 > "$work/make.log" 2>&1
+check "make_synthetic exits 0" test $? -eq 0
+check "KITTI layout written" test -f "$work/data/sequences/09/calib.txt" -a -f "$work/data/poses/00.txt" \
+  -a -f "$work/data/sequences/00/image_2/000005.png" -a -f "$work/data/sequences/00/depth_2/000005.png" \
+  -a -f "$work/data/sequences/00/velodyne/000005.bin" -a -f "$work/data/sequences/00/times.txt"
+
+gt="$work/data/sequences/09/depth_2"
+"$bin" evaluate --pred-dir "$gt" --gt-dir "$gt" --json "$work/self.json" > "$work/eval.log" 2>&1
+check "evaluate GT against itself exits 0" test $? -eq 0
+cat "$work/eval.log"
+check "self-evaluation: abs_rel 0 and a1 1" grep -q '"abs_rel":0,.*"a1":1,"a2":1,"a3":1,"frames":6' "$work/self.json"
+check "table printed" grep -q "abs_rel" "$work/eval.log"
+
+"$bin" velodyne_to_depth --data "$work/data" --sequences 09 --out-dir depth_velo > "$work/velo.log" 2>&1
+check "velodyne_to_depth exits 0" test $? -eq 0
+"$bin" evaluate --pred-dir "$gt" --gt-dir "$work/data/sequences/09/depth_velo" --json "$work/velo.json" > /dev/null 2>&1
+check "dense GT agrees with the projected scan (abs_rel < 0.05)" \
+  awk -v v="$(sed -E 's/.*"abs_rel":([^,]*),.*/\1/' "$work/velo.json")" 'BEGIN { exit !(v + 0 < 0.05) }'
+
+# Bad input: exit code 1 and one line naming the problem.
+expect_error() {  # expect_error NAME PATTERN ARGS...
+  local name="$1" pattern="$2"; shift 2
+  "$bin" "$@" > "$work/err.out" 2> "$work/err.txt"
+  local rc=$?
+  check "$name: exit 1" test $rc -eq 1
+  check "$name: one line" test "$(wc -l < "$work/err.txt")" -eq 1
+  check "$name: names '$pattern'" grep -q -- "$pattern" "$work/err.txt"
+}
+expect_error "missing pred dir" "$work/nope" evaluate --pred-dir "$work/nope" --gt-dir "$gt"
+expect_error "bad preset" "preset" make_synthetic --out "$work/x" --preset moon
+expect_error "bad sequence id" "sequence" make_synthetic --out "$work/x" --sequences 7
+mkdir -p "$work/bad"
+printf 'garbage' > "$work/bad/000000.png"
+expect_error "corrupt GT png" "$work/bad/000000.png" evaluate --pred-dir "$gt" --gt-dir "$work/bad"
+"$bin" evaluate > /dev/null 2>&1
+check "evaluate without arguments fails" test $? -ne 0
+"$bin" --help > /dev/null 2>&1
+check "--help exits 0" test $? -eq 0
+
+exit $fail

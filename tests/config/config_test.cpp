@@ -1,0 +1,159 @@
+#include <gtest/gtest.h>
+
+#include <cstdlib>
+#include <filesystem>
+
+#include "fusiondepth/config/config.h"
+#include "fusiondepth/core/check.h"
+#include "test_utils.h"
+
+namespace fd::config {
+namespace {
+
+using fd::testing::error_of;
+
+TEST(Config, DefaultsAreValid) {
+  Config config;
+  EXPECT_NO_THROW(config.Check());
+  EXPECT_NO_THROW(parse_config(""));
+}
+
+TEST(Config, ReadsTypedValuesAndKeepsSequenceIdsAsStrings) {
+  const auto c = parse_config(R"(
+data:
+  root: /data/kitti
+  height: 96
+  width: 320
+  train_sequences: [00, 01, 07]
+  test_sequences: ["09", "10"]
+  frame_ids: [0, -1, 1, -2, 2]
+model:
+  pose:
+    source: gt
+train:
+  lr: 1e-4
+  num_steps: 1500
+  resume: true
+  seed: 42
+eval:
+  max_depth: 80
+  median_scaling: "false"
+)");
+  EXPECT_EQ(c.data.root, "/data/kitti");
+  EXPECT_EQ(c.data.height, 96);
+  EXPECT_EQ(c.data.train_sequences, (std::vector<std::string>{"00", "01", "07"}));
+  EXPECT_EQ(c.data.test_sequences, (std::vector<std::string>{"09", "10"}));
+  EXPECT_EQ(c.data.frame_ids, (std::vector<int>{0, -1, 1, -2, 2}));
+  EXPECT_EQ(c.model.pose.source, "gt");
+  EXPECT_DOUBLE_EQ(c.train.lr, 1e-4);
+  EXPECT_EQ(c.train.num_steps, 1500);
+  EXPECT_TRUE(c.train.resume);
+  EXPECT_EQ(c.train.seed, 42u);
+  EXPECT_DOUBLE_EQ(c.eval.max_depth, 80.0);
+  EXPECT_EQ(c.eval.median_scaling, "false");
+}
+
+TEST(Config, UnknownKeysAreErrorsNamingTheKey) {
+  auto msg = error_of([] { parse_config("data:\n  rooot: x\n", {}, "my.yaml"); });
+  EXPECT_NE(msg.find("unknown config key 'data.rooot'"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("my.yaml"), std::string::npos) << msg;
+  msg = error_of([] { parse_config("trian:\n  lr: 1\n"); });
+  EXPECT_NE(msg.find("unknown config key 'trian'"), std::string::npos) << msg;
+  msg = error_of([] { parse_config("model:\n  pose:\n    sauce: gt\n"); });
+  EXPECT_NE(msg.find("'model.pose.sauce'"), std::string::npos) << msg;
+}
+
+TEST(Config, WrongTypesAreErrorsNamingTheKey) {
+  auto msg = error_of([] { parse_config("data:\n  height: abc\n"); });
+  EXPECT_NE(msg.find("'data.height': expected an integer, got 'abc'"), std::string::npos) << msg;
+  msg = error_of([] { parse_config("train:\n  lr: fast\n"); });
+  EXPECT_NE(msg.find("'train.lr': expected a number"), std::string::npos) << msg;
+  msg = error_of([] { parse_config("train:\n  resume: maybe\n"); });
+  EXPECT_NE(msg.find("'train.resume': expected true or false"), std::string::npos) << msg;
+  msg = error_of([] { parse_config("data:\n  frame_ids: [0, x]\n"); });
+  EXPECT_NE(msg.find("'data.frame_ids[1]'"), std::string::npos) << msg;
+  msg = error_of([] { parse_config("data: 5\n"); });
+  EXPECT_NE(msg.find("'data' must be a mapping"), std::string::npos) << msg;
+  msg = error_of([] { parse_config("data:\n  root: [a, b]\n"); });
+  EXPECT_NE(msg.find("'data.root': expected a string, got a list"), std::string::npos) << msg;
+  msg = error_of([] { parse_config("data: [unclosed\n"); });
+  EXPECT_NE(msg.find("invalid YAML"), std::string::npos) << msg;
+}
+
+TEST(Config, InvalidValuesAreRejectedByCheck) {
+  EXPECT_NE(error_of([] { parse_config("data:\n  height: 100\n"); }).find("data.height"), std::string::npos);
+  EXPECT_NE(error_of([] { parse_config("data:\n  train_sequences: [7]\n"); }).find("two-digit"),
+            std::string::npos);
+  EXPECT_NE(error_of([] { parse_config("data:\n  frame_ids: [-1, 0]\n"); }).find("data.frame_ids"),
+            std::string::npos);
+  EXPECT_NE(error_of([] { parse_config("model:\n  pose:\n    source: imu\n"); }).find("model.pose.source"),
+            std::string::npos);
+  EXPECT_NE(error_of([] { parse_config("train:\n  batch_size: 0\n"); }).find("train.batch_size"),
+            std::string::npos);
+  EXPECT_NE(error_of([] { parse_config("train:\n  device: tpu\n"); }).find("train.device"), std::string::npos);
+  EXPECT_NE(error_of([] { parse_config("eval:\n  max_depth: -1\n"); }).find("eval.max_depth"),
+            std::string::npos);
+  EXPECT_NO_THROW(parse_config("train:\n  device: cuda:1\n"));
+}
+
+TEST(Config, SetOverridesAnyKey) {
+  const auto c = parse_config("data:\n  height: 96\n",
+                              {"data.height=192", "data.train_sequences=00,01,02",
+                               "data.test_sequences=[09, 10]", "model.pose.source=gt",
+                               "train.lr=2e-4", "train.out_dir=/tmp/a:b", "eval.median_scaling=true"});
+  EXPECT_EQ(c.data.height, 192);
+  EXPECT_EQ(c.data.train_sequences, (std::vector<std::string>{"00", "01", "02"}));
+  EXPECT_EQ(c.data.test_sequences, (std::vector<std::string>{"09", "10"}));
+  EXPECT_EQ(c.model.pose.source, "gt");
+  EXPECT_DOUBLE_EQ(c.train.lr, 2e-4);
+  EXPECT_EQ(c.train.out_dir, "/tmp/a:b");
+  EXPECT_EQ(c.eval.median_scaling, "true");
+  auto msg = error_of([] { parse_config("", {"data.hieght=1"}); });
+  EXPECT_NE(msg.find("'data.hieght'"), std::string::npos) << msg;
+  msg = error_of([] { parse_config("", {"novalue"}); });
+  EXPECT_NE(msg.find("key.path=value"), std::string::npos) << msg;
+}
+
+TEST(Config, ResolvedConfigRoundTrips) {
+  const auto a = parse_config("", {"data.root=/x y/z", "data.train_sequences=00,07", "train.lr=3.3e-5",
+                                   "train.seed=18446744073709551615", "train.num_steps=12",
+                                   "eval.min_depth=0.1", "data.frame_ids=0,1,-1,2"});
+  const std::string text = to_yaml(a);
+  const auto b = parse_config(text, {}, "resolved");
+  EXPECT_EQ(to_yaml(b), text);
+  EXPECT_EQ(b.data.root, "/x y/z");
+  EXPECT_EQ(b.data.train_sequences, a.data.train_sequences);
+  EXPECT_EQ(b.train.lr, a.train.lr);  // exact: 17 significant digits
+  EXPECT_EQ(b.train.seed, a.train.seed);
+  EXPECT_EQ(b.eval.min_depth, a.eval.min_depth);
+  EXPECT_EQ(b.data.frame_ids, a.data.frame_ids);
+  // Every section and contract key is written out.
+  for (const char* key : {"data:", "root:", "height:", "train_sequences:", "frame_ids:", "model:",
+                          "pose:", "source:", "train:", "out_dir:", "num_steps:", "resume:", "eval:",
+                          "max_depth:", "median_scaling:"}) {
+    EXPECT_NE(text.find(key), std::string::npos) << key;
+  }
+  const auto dir = fd::testing::temp_dir();
+  save_config(dir + "/config.yaml", a);
+  EXPECT_EQ(to_yaml(load_config(dir + "/config.yaml")), text);
+}
+
+TEST(Config, ShippedConfigsParse) {
+  const char* source = std::getenv("FD_SOURCE_DIR");
+  ASSERT_NE(source, nullptr) << "FD_SOURCE_DIR is set by ctest";
+  int count = 0;
+  for (const auto& entry : std::filesystem::recursive_directory_iterator(std::string(source) + "/configs")) {
+    if (entry.path().extension() != ".yaml") continue;
+    EXPECT_NO_THROW(load_config(entry.path().string())) << entry.path();
+    ++count;
+  }
+  EXPECT_GE(count, 2);
+}
+
+TEST(Config, MissingFileNamesThePath) {
+  const auto msg = error_of([] { load_config("/nonexistent/cfg.yaml"); });
+  EXPECT_NE(msg.find("/nonexistent/cfg.yaml"), std::string::npos) << msg;
+}
+
+}  // namespace
+}  // namespace fd::config
