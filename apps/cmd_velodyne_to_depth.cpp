@@ -20,6 +20,8 @@ Runner add_velodyne_to_depth(CLI::App& app) {
   app.add_option("--out-dir", options->out_dir, "Output folder inside each sequence")
       ->capture_default_str();
   app.add_flag("--overwrite", options->overwrite, "Replace existing depth maps");
+  app.add_flag("--monodepth2-shift", options->monodepth2_shift,
+               "Subtract 1 from the rounded pixel coordinates, as Monodepth2's generate_depth_map");
   return [=] {
     namespace fs = std::filesystem;
     std::vector<std::string> ids = *sequences;

@@ -35,7 +35,8 @@ if [ "${1:-}" = "--no-build" ]; then build=0; shift; fi
 [ $build -eq 1 ] || exit 0
 
 JOBS="${FD_JOBS:-2}"
-if [ ! -f build/CMakeCache.txt ]; then
+if [ ! -f build/build.ninja ]; then
+  rm -rf build
   cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=Release "$@"
 elif [ $# -gt 0 ]; then
   cmake -S . -B build "$@"

@@ -30,6 +30,8 @@ check "table printed" grep -q "abs_rel" "$work/eval.log"
 "$bin" velodyne_to_depth --data "$work/data" --sequences 09 --out-dir depth_velo > "$work/velo.log" 2>&1
 check "velodyne_to_depth exits 0" test $? -eq 0
 "$bin" evaluate --pred-dir "$gt" --gt-dir "$work/data/sequences/09/depth_velo" --json "$work/velo.json" > /dev/null 2>&1
+check "evaluate against the velodyne GT exits 0" test $? -eq 0
+check "velodyne comparison JSON has abs_rel" grep -q '"abs_rel":[0-9]' "$work/velo.json"
 check "dense GT agrees with the projected scan (abs_rel < 0.05)" \
   awk -v v="$(sed -E 's/.*"abs_rel":([^,]*),.*/\1/' "$work/velo.json")" 'BEGIN { exit !(v + 0 < 0.05) }'
 

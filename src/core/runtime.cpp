@@ -2,6 +2,8 @@
 
 #include <torch/torch.h>
 
+#include <sched.h>
+
 #include <thread>
 
 #include "fusiondepth/core/check.h"
@@ -9,6 +11,12 @@
 namespace fd::core {
 
 int hardware_threads() {
+  // The CPUs this process may run on (affinity masks of containers and schedulers).
+  cpu_set_t set;
+  if (sched_getaffinity(0, sizeof(set), &set) == 0) {
+    const int n = CPU_COUNT(&set);
+    if (n > 0) return n;
+  }
   const unsigned n = std::thread::hardware_concurrency();
   return n == 0 ? 1 : static_cast<int>(n);
 }

@@ -2,6 +2,7 @@
 
 #include <torch/torch.h>
 
+#include <algorithm>
 #include <cstdio>
 #include <filesystem>
 
@@ -171,6 +172,13 @@ KittiOdometry::KittiOdometry(const DatasetOptions& options, const std::vector<st
     const size_t s = sequences_.size();
     for (int f = -min_offset; f < seq.num_frames - max_offset; ++f) items_.push_back({s, f});
     sequences_.push_back(std::move(seq));
+  }
+  // Batches hold poses for all samples or none: when only some sequences have poses (and none
+  // are required), the poses are not used.
+  const bool all_poses = std::all_of(sequences_.begin(), sequences_.end(),
+                                     [](const Sequence& s) { return s.world_from_cam2.defined(); });
+  if (!all_poses) {
+    for (auto& s : sequences_) s.world_from_cam2 = torch::Tensor();
   }
   FD_CHECK_ARG(!items_.empty(), "no frame of sequences at ", options_.root,
                " has all neighbours of data.frame_ids inside its sequence");

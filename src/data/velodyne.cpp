@@ -36,7 +36,7 @@ void write_velodyne(const std::string& path, const torch::Tensor& points) {
 }
 
 torch::Tensor velodyne_to_depth(const torch::Tensor& points, const Calibration& calib, int height,
-                                int width) {
+                                int width, bool monodepth2_shift) {
   TORCH_CHECK(points.dim() == 2 && points.size(1) == 4, "velodyne points must be [N,4], got ",
               points.sizes());
   using torch::indexing::Slice;
@@ -51,6 +51,10 @@ torch::Tensor velodyne_to_depth(const torch::Tensor& points, const Calibration& 
   depth = depth.index({keep});
   auto u = torch::round(proj.select(1, 0) / depth).to(torch::kLong);
   auto v = torch::round(proj.select(1, 1) / depth).to(torch::kLong);
+  if (monodepth2_shift) {
+    u = u - 1;
+    v = v - 1;
+  }
   auto inside = (u >= 0) & (u < width) & (v >= 0) & (v < height);
   u = u.index({inside});
   v = v.index({inside});
@@ -91,7 +95,7 @@ int64_t convert_velodyne(const std::string& root, const std::vector<std::string>
       FD_CHECK_FILE(options.overwrite || !fs::exists(out_path), out_path,
                     " exists (pass --overwrite to replace it)");
       const auto scan = read_velodyne((dir / "velodyne" / (name + ".bin")).string());
-      io::write_depth_png(out_path, velodyne_to_depth(scan, calib, size.height, size.width));
+      io::write_depth_png(out_path, velodyne_to_depth(scan, calib, size.height, size.width, options.monodepth2_shift));
       ++written;
       progress.step();
     }

@@ -109,13 +109,20 @@ torch::Tensor resize_depth(const torch::Tensor& depth, int height, int width) {
   TORCH_CHECK(depth.dim() == 2, "resize_depth expects [H,W], got ", depth.sizes());
   if (depth.size(0) == height && depth.size(1) == width) return depth;
   namespace F = torch::nn::functional;
-  return F::interpolate(depth.unsqueeze(0).unsqueeze(0),
-                        F::InterpolateFuncOptions()
-                            .size(std::vector<int64_t>{height, width})
-                            .mode(torch::kBilinear)
-                            .align_corners(false))
-      .squeeze(0)
-      .squeeze(0);
+  auto resize = [&](const torch::Tensor& t) {
+    return F::interpolate(t.unsqueeze(0).unsqueeze(0), F::InterpolateFuncOptions()
+                                                           .size(std::vector<int64_t>{height, width})
+                                                           .mode(torch::kBilinear)
+                                                           .align_corners(false))
+        .squeeze(0)
+        .squeeze(0);
+  };
+  auto d = depth.to(torch::kFloat32);
+  auto valid = (d > 0) & torch::isfinite(d);
+  auto inv = torch::where(valid, 1.0 / d.clamp_min(1e-12), torch::zeros_like(d));
+  auto weight = resize(valid.to(torch::kFloat32));
+  auto inv_r = resize(inv) / weight.clamp_min(1e-12);
+  return torch::where((weight > 1e-6) & (inv_r > 0), 1.0 / inv_r.clamp_min(1e-12), torch::zeros_like(inv_r));
 }
 
 }  // namespace fd::io

@@ -98,7 +98,10 @@ torch::Tensor read_npy(const std::string& path) {
     FD_CHECK_FILE(shape.back() >= 0, "negative dimension in .npy shape: ", path);
   }
   int64_t count = 1;
-  for (auto s : shape) count *= s;
+  for (auto s : shape) {
+    FD_CHECK_FILE(!__builtin_mul_overflow(count, s, &count) && count <= (int64_t{1} << 40),
+                  "implausible .npy shape in ", path);
+  }
   const size_t payload = offset + header_len;
   FD_CHECK_FILE(data.size() - payload == static_cast<size_t>(count * info->size),
                 "truncated or oversized .npy payload in ", path, ": expected ", count * info->size,

@@ -41,8 +41,8 @@ torch::Tensor read_pfm(const std::string& path) {
   } catch (const std::exception&) {
     FD_CHECK_FILE(false, "malformed PFM header (expected width, height, scale): ", path);
   }
-  FD_CHECK_FILE(width > 0 && height > 0 && scale != 0, "malformed PFM header in ", path,
-                ": width=", width, " height=", height, " scale=", scale);
+  FD_CHECK_FILE(width > 0 && height > 0 && width <= (1 << 20) && height <= (1 << 20) && scale != 0,
+                "malformed PFM header in ", path, ": width=", width, " height=", height, " scale=", scale);
   FD_CHECK_FILE(pos < data.size(), "truncated PFM file: ", path);
   ++pos;  // the single whitespace character after the scale
   const size_t bytes = static_cast<size_t>(width * height * channels) * 4;

@@ -76,7 +76,7 @@ PointCloud read_ply(const std::string& path) {
       props.push_back(p);
     }
   }
-  FD_CHECK_FILE(n >= 0, "PLY file has no vertex element: ", path);
+  FD_CHECK_FILE(n >= 0, "PLY file has no vertex element (or a negative count): ", path);
   FD_CHECK_FILE(format == "binary_little_endian" || format == "ascii",
                 "unsupported PLY format '", format, "' in ", path);
   auto type_size = [&](const std::string& t) -> size_t {
@@ -99,6 +99,10 @@ PointCloud read_ply(const std::string& path) {
   }
   FD_CHECK_FILE(ix >= 0 && iy >= 0 && iz >= 0, "PLY vertices lack x, y, z: ", path);
   const bool has_color = ir >= 0 && ig >= 0 && ib >= 0;
+  size_t min_bytes = 0;
+  for (const auto& p : props) min_bytes += format == "ascii" ? 2 : type_size(p.type);
+  FD_CHECK_FILE(n <= static_cast<int64_t>((data.size() - end) / std::max<size_t>(min_bytes, 1)),
+                "PLY file ", path, " declares ", n, " vertices but is too short for them");
   PointCloud cloud;
   cloud.points = torch::empty({n, 3}, torch::kFloat32);
   if (has_color) cloud.colors = torch::empty({n, 3}, torch::kUInt8);
@@ -126,7 +130,13 @@ PointCloud read_ply(const std::string& path) {
       pos += sz;
     }
     for (int k = 0; k < 3; ++k) pts[3 * v + k] = static_cast<float>(values[static_cast<size_t>(slot[k])]);
-    if (cols) for (int k = 0; k < 3; ++k) cols[3 * v + k] = static_cast<uint8_t>(values[static_cast<size_t>(slot[3 + k])]);
+    if (cols) {
+      for (int k = 0; k < 3; ++k) {
+        const double c = values[static_cast<size_t>(slot[3 + k])];
+        FD_CHECK_FILE(c >= 0 && c <= 255, "PLY colour out of range (0-255) at vertex ", v, " in ", path);
+        cols[3 * v + k] = static_cast<uint8_t>(c);
+      }
+    }
   }
   return cloud;
 }

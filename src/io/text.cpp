@@ -3,6 +3,7 @@
 #include <fcntl.h>
 #include <unistd.h>
 
+#include <atomic>
 #include <cerrno>
 #include <cmath>
 #include <cstdio>
@@ -49,7 +50,8 @@ std::vector<double> parse_numbers(const std::string& text, const std::string& pa
 void write_file_atomic(const std::string& path, const std::string& content) {
   const fs::path target(path);
   if (target.has_parent_path()) create_directories(target.parent_path().string());
-  const std::string tmp = path + ".tmp." + std::to_string(::getpid());
+  static std::atomic<uint64_t> counter{0};
+  const std::string tmp = path + ".tmp." + std::to_string(::getpid()) + "." + std::to_string(counter++);
   const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
   FD_CHECK_FILE(fd >= 0, "cannot write ", path, ": ", std::strerror(errno));
   size_t written = 0;

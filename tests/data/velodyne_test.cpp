@@ -47,6 +47,9 @@ TEST(Velodyne, DepthMapKeepsTheNearestPointAndDropsPointsBehind) {
   EXPECT_FLOAT_EQ(depth[5][10].item<float>(), 10.0f);
   EXPECT_FLOAT_EQ(depth[3][15].item<float>(), 10.0f);
   EXPECT_EQ((depth > 0).sum().item<int64_t>(), 2);
+  auto shifted = velodyne_to_depth(pts, simple_calib(), 10, 20, /*monodepth2_shift=*/true);
+  EXPECT_FLOAT_EQ(shifted[4][9].item<float>(), 10.0f);
+  EXPECT_FLOAT_EQ(shifted[2][14].item<float>(), 10.0f);
 }
 
 TEST(Velodyne, ConvertsASequenceAndRefusesToOverwrite) {

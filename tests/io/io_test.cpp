@@ -85,13 +85,18 @@ TEST(Image, MissingCorruptAndWrongTypeFilesNameThePath) {
   EXPECT_THROW(read_rgb(dir + "/trunc.png"), core::FileError);
 }
 
-TEST(Image, ResizeDepthIsBilinear) {
+TEST(Image, ResizeDepthIsBilinearInInverseDepthAndSkipsInvalid) {
   auto d = torch::tensor({{1.0f, 3.0f}});
   auto r = resize_depth(d, 1, 4);
+  // inverse depth 1, 1/3 -> 1, 5/6, 1/2, 1/3
   EXPECT_FLOAT_EQ(r[0][0].item<float>(), 1.0f);
-  EXPECT_FLOAT_EQ(r[0][1].item<float>(), 1.5f);
-  EXPECT_FLOAT_EQ(r[0][2].item<float>(), 2.5f);
-  EXPECT_FLOAT_EQ(r[0][3].item<float>(), 3.0f);
+  EXPECT_NEAR(r[0][1].item<float>(), 1.2f, 1e-5);
+  EXPECT_NEAR(r[0][2].item<float>(), 2.0f, 1e-5);
+  EXPECT_NEAR(r[0][3].item<float>(), 3.0f, 1e-5);
+  // An invalid neighbour does not pull valid pixels towards 0.
+  auto holes = resize_depth(torch::tensor({{2.0f, 0.0f}}), 1, 4);
+  EXPECT_NEAR(holes[0][1].item<float>(), 2.0f, 1e-5);
+  EXPECT_EQ(holes[0][3].item<float>(), 0.0f);
 }
 
 TEST(Npy, RoundTripsEveryDtypeAndShape) {

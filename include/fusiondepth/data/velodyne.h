@@ -20,15 +20,21 @@ void write_velodyne(const std::string& path, const torch::Tensor& points);
 // Projects the scan with P2 * Tr into an image of (height, width) = the camera's native size:
 // drops points behind the camera (x_velo < 0, as Monodepth2 does, and depth <= 0), rounds the
 // pixel coordinates, drops points out of bounds and keeps the minimum depth per pixel.
+// Pixel (u, v) is the one whose centre is nearest (integer coordinates are pixel centres).
+// monodepth2_shift = true reproduces Monodepth2's generate_depth_map exactly, which subtracts 1
+// from the rounded coordinates (a leftover of KITTI's 1-based MATLAB devkit): use it to compare
+// with numbers computed on Monodepth2's ground truth.
 // Returns [H,W] float32 metres, 0 where no point landed.
 torch::Tensor velodyne_to_depth(const torch::Tensor& points, const Calibration& calib, int height,
-                                int width);
+                                int width, bool monodepth2_shift = false);
 
 struct VelodyneToDepthOptions {
   // Output folder inside each sequence.
   std::string out_dir = "depth_2";
   // Replace existing depth maps (otherwise existing files are an error).
   bool overwrite = false;
+  // Monodepth2's one-pixel shift (see velodyne_to_depth).
+  bool monodepth2_shift = false;
 };
 
 // Writes ROOT/sequences/SS/<out_dir>/NNNNNN.png for every scan of the sequences. Returns the

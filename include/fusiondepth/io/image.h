@@ -34,8 +34,9 @@ void write_depth_png(const std::string& path, const torch::Tensor& depth);
 // 8-bit single-channel PNG -> uint8 [H,W] (e.g. the synthetic label maps).
 torch::Tensor read_gray_u8(const std::string& path);
 
-// Resizes a depth map [H,W] to (height, width) with bilinear interpolation (Monodepth2's
-// evaluation resizes predictions to the ground-truth size this way).
+// Resizes a depth map [H,W] to (height, width) by bilinear interpolation of the inverse depth
+// (Monodepth2's evaluation resizes the disparity, then inverts it). Invalid pixels (<= 0) are
+// left out of the interpolation; output pixels with no valid input are 0.
 torch::Tensor resize_depth(const torch::Tensor& depth, int height, int width);
 
 }  // namespace fd::io
