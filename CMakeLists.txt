@@ -4,6 +4,8 @@ project(FusionDepth VERSION 0.1.0 LANGUAGES CXX)
 option(FD_BUILD_TESTS "Build the GoogleTest suites" ON)
 option(FD_BUILD_BENCH "Build the benchmarks under bench/" ON)
 option(FD_USE_PCH "Precompile <torch/torch.h> (much faster builds on few cores)" ON)
+# Installed binaries find LibTorch where they were linked against it (e.g. an upstream LibTorch).
+set(CMAKE_INSTALL_RPATH_USE_LINK_PATH ON)
 option(FD_USE_TCMALLOC "Link tcmalloc_minimal into the executables" ON)
 
 if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
@@ -16,7 +18,7 @@ list(APPEND CMAKE_MODULE_PATH "${CMAKE_CURRENT_SOURCE_DIR}/cmake")
 include(FusionDepthHelpers)
 
 find_package(Torch REQUIRED)
-find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs videoio)
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
 find_package(yaml-cpp REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(Threads REQUIRED)
@@ -47,9 +49,17 @@ set(FD_SOURCES
   src/data/kitti_odometry.cpp
   src/data/velodyne.cpp
   src/data/loader.cpp
+  src/data/augment.cpp
   src/data/synthetic.cpp
   src/data/synthetic_scene.cpp
+  src/nets/resnet.cpp
+  src/nets/depth_net.cpp
+  src/nets/pose_net.cpp
+  src/losses/photometric.cpp
+  src/train/checkpoint.cpp
+  src/train/mono_trainer.cpp
   src/eval/metrics.cpp
+  src/eval/mono_eval.cpp
   src/eval/evaluate.cpp
 )
 add_library(fusiondepth SHARED ${FD_SOURCES})
@@ -78,6 +88,8 @@ add_executable(fusiondepth_cli
   apps/cmd_make_synthetic.cpp
   apps/cmd_velodyne_to_depth.cpp
   apps/cmd_evaluate.cpp
+  apps/cmd_train_mono.cpp
+  apps/cmd_infer.cpp
 )
 set_target_properties(fusiondepth_cli PROPERTIES OUTPUT_NAME fusiondepth
                       INSTALL_RPATH "$ORIGIN/../${CMAKE_INSTALL_LIBDIR}")

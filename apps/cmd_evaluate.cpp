@@ -2,6 +2,7 @@
 #include <memory>
 
 #include "commands.h"
+#include "fusiondepth/config/config.h"
 #include "fusiondepth/core/check.h"
 #include "fusiondepth/eval/evaluate.h"
 #include "fusiondepth/io/text.h"
@@ -10,7 +11,8 @@ namespace fd::apps {
 
 Runner add_evaluate(CLI::App& app) {
   struct Args {
-    std::string pred_dir, gt_dir, json, csv, config, mode;
+    std::string pred_dir, gt_dir, json, csv, config, mode, checkpoint, out_dir;
+    std::vector<std::string> overrides;
     bool constant_baseline = false;
     eval::DepthErrorOptions metrics;
   };
@@ -24,12 +26,31 @@ Runner add_evaluate(CLI::App& app) {
                "Evaluate the per-image constant-depth baseline (median GT depth) instead of --pred-dir");
   app.add_option("--json", args->json, "Write the metrics as JSON");
   app.add_option("--csv", args->csv, "Write per-frame metrics as CSV");
-  app.add_option("--config", args->config, "Config file (model evaluation: not in this build yet)");
-  app.add_option("--mode", args->mode, "mono | mvs | fused (not in this build yet)");
+  app.add_option("--config", args->config, "Config of a trained model (with --mode)");
+  app.add_option("--mode", args->mode, "mono (mvs, fused: not in this build yet)");
+  app.add_option("--checkpoint", args->checkpoint, "Checkpoint (default: train.out_dir/last.pt)");
+  app.add_option("--out-dir", args->out_dir, "Per-frame CSV and previews (default: train.out_dir/eval_MODE)");
+  app.add_option("--set", args->overrides, "Override a config key: key.path=value (repeatable)");
   return [=] {
-    FD_CHECK_ARG(args->config.empty() && args->mode.empty(),
-                 "evaluate --config/--mode evaluates trained models, which this build does not "
-                 "have yet; use --pred-dir DIR --gt-dir DIR");
+    if (!args->config.empty() || !args->mode.empty()) {
+      FD_CHECK_ARG(!args->config.empty() && !args->mode.empty(), "evaluate needs both --config and --mode");
+      FD_CHECK_ARG(args->mode == "mono", "evaluate --mode ", args->mode,
+                   ": only 'mono' exists in this build (mvs and fused come with their stages)");
+      const auto config = config::load_config(args->config, args->overrides);
+      auto o = config::mono_eval_options(
+          config, args->checkpoint.empty() ? config.train.out_dir + "/last.pt" : args->checkpoint);
+      o.out_dir = args->out_dir.empty() ? config.train.out_dir + "/eval_mono" : args->out_dir;
+      const auto r = eval::evaluate_mono(o);
+      std::printf("%s\n%s\n", eval::table_header().c_str(), eval::table_row(r.errors.mean, "mono").c_str());
+      std::printf("frames: %zu, skipped (no valid GT): %lld, median scaling: %s, %.1f ms/frame\n",
+                  r.errors.frames.size(), static_cast<long long>(r.errors.skipped_no_gt),
+                  r.median_scaling ? "on" : "off", 1000 * r.seconds_per_frame);
+      if (!args->json.empty()) {
+        io::write_file_atomic(args->json, eval::errors_json(r.errors.mean, static_cast<int64_t>(r.errors.frames.size()),
+                                                            r.median_scaling) + "\n");
+      }
+      return 0;
+    }
     FD_CHECK_ARG(!args->gt_dir.empty(), "evaluate needs --gt-dir");
     FD_CHECK_ARG(args->constant_baseline != !args->pred_dir.empty(),
                  "evaluate needs exactly one of --pred-dir and --constant-baseline");

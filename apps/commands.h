@@ -13,5 +13,7 @@ using Runner = std::function<int()>;
 Runner add_make_synthetic(CLI::App& app);
 Runner add_velodyne_to_depth(CLI::App& app);
 Runner add_evaluate(CLI::App& app);
+Runner add_train_mono(CLI::App& app);
+Runner add_infer(CLI::App& app);
 
 }  // namespace fd::apps

@@ -5,6 +5,8 @@
 #include <map>
 #include <string>
 
+#include <c10/util/Exception.h>
+
 #include "commands.h"
 #include "fusiondepth/core/runtime.h"
 
@@ -22,6 +24,9 @@ int main(int argc, char** argv) {
       fd::apps::add_make_synthetic);
   add("velodyne_to_depth", "Ground-truth depth maps (depth_2) from velodyne scans",
       fd::apps::add_velodyne_to_depth);
+  add("train_mono", "Stage 1: train the DepthNet (+ PoseNet) with the monocular loss",
+      fd::apps::add_train_mono);
+  add("infer", "Depth for a folder of images with a trained model", fd::apps::add_infer);
   add("evaluate", "Depth metrics (the paper's table) of predictions against ground truth",
       fd::apps::add_evaluate);
   try {
@@ -34,6 +39,14 @@ int main(int argc, char** argv) {
     for (auto& [sub, run] : runners) {
       if (sub->parsed()) return run();
     }
+    return 1;
+  } catch (const c10::Error& e) {
+    // TORCH_CHECK failures: the message without LibTorch's C++ backtrace, on one line.
+    std::string msg = e.what_without_backtrace();
+    for (auto& c : msg) {
+      if (c == '\n') c = ' ';
+    }
+    std::fprintf(stderr, "fusiondepth: error: %s\n", msg.c_str());
     return 1;
   } catch (const std::exception& e) {
     std::fprintf(stderr, "fusiondepth: error: %s\n", e.what());

@@ -1,10 +1,37 @@
 #!/usr/bin/env bash
-# Builds and runs the benchmarks under bench/ and prints their figures (medians of repetitions).
-#   scripts/bench.sh [--benchmark_filter=REGEX]
+# Builds and runs the benchmarks under bench/ and prints their figures side by side in one run
+# (these machines vary +-20 % between runs: compare only within a run).
+#   scripts/bench.sh [--quick]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/setup.sh
-for b in bench_render bench_loader; do
-  echo "== $b"
-  "build/bench/$b" --benchmark_repetitions=3 --benchmark_report_aggregates_only=true "$@"
+quick=0
+[ "${1:-}" = "--quick" ] && quick=1
+reps=3
+[ $quick -eq 1 ] && reps=1
+
+echo "== synthetic renderer (one thread)"
+build/bench/bench_render --benchmark_repetitions=$reps --benchmark_report_aggregates_only=true
+echo "== loader"
+build/bench/bench_loader --benchmark_repetitions=$reps --benchmark_report_aggregates_only=true
+
+# Monodepth2's training step: C++ (this library) against the Python reference on the same
+# LibTorch (Debian's python3-torch), both with tcmalloc and all cores.
+echo "== training step, C++ vs Python (same LibTorch)"
+if ! /usr/bin/python3 -c "import torch, torchvision" 2>/dev/null; then
+  echo "bench: installing python3-torch and python3-torchvision for the reference step"
+  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends python3-torch python3-torchvision
+fi
+tcmalloc=$(ls /usr/lib/x86_64-linux-gnu/libtcmalloc_minimal.so.4)
+steps=8
+[ $quick -eq 1 ] && steps=3
+for cfg in "96 320 4" "192 640 2"; do
+  set -- $cfg
+  cpp=$(build/bench/bench_train_step --height "$1" --width "$2" --batch "$3" --steps $steps)
+  py=$(LD_PRELOAD="$tcmalloc" /usr/bin/python3 bench/monodepth2_step.py --height "$1" --width "$2" --batch "$3" --steps $steps)
+  echo "$cpp"
+  echo "$py"
+  c=$(echo "$cpp" | sed -E 's/.*: ([0-9.]+) img\/s.*/\1/')
+  p=$(echo "$py" | sed -E 's/.*: ([0-9.]+) img\/s.*/\1/')
+  awk -v c="$c" -v p="$p" -v s="$1x$2" 'BEGIN { printf "ratio C++/Python at %s: %.2fx (target >= 1.5x)\n", s, c / p }'
 done

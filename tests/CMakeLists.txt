@@ -14,6 +14,9 @@ add_executable(fusiondepth_tests
   data/loader_test.cpp
   data/velodyne_test.cpp
   data/synthetic_test.cpp
+  nets/nets_test.cpp
+  losses/photometric_test.cpp
+  train/train_test.cpp
   eval/metrics_test.cpp
 )
 target_include_directories(fusiondepth_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})

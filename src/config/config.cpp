@@ -35,13 +35,41 @@ void visit(V& v, data::DatasetOptions& o) {
 }
 
 template <typename V>
-void visit(V& v, nets::PoseOptions& o) {
-  v.field("source", o.source);
+void visit(V& v, data::AugmentOptions& o) {
+  v.field("jitter_probability", o.jitter_probability);
+  v.field("brightness", o.brightness);
+  v.field("contrast", o.contrast);
+  v.field("saturation", o.saturation);
+  v.field("hue", o.hue);
+  v.field("flip_probability", o.flip_probability);
+}
+
+template <typename V>
+void visit(V& v, nets::DepthNetOptions& o) {
+  v.field("num_layers", o.num_layers);
+  v.field("min_depth", o.min_depth);
+  v.field("max_depth", o.max_depth);
+  v.field("init_depth", o.init_depth);
+  v.field("uncertainty", o.uncertainty);
+  v.field("num_scales", o.num_scales);
+  v.field("weights", o.weights);
+}
+
+template <typename V>
+void visit(V& v, losses::MonoLossOptions& o) {
+  v.field("alpha", o.alpha);
+  v.field("smoothness", o.smoothness);
+  v.field("automask", o.automask);
 }
 
 template <typename V>
 void visit(V& v, ModelConfig& o) {
-  v.section("pose", [&] { visit(v, o.pose); });
+  v.section("depth", [&] { visit(v, o.depth); });
+  v.section("pose", [&] {
+    v.field("source", o.pose.source);
+    v.field("num_layers", o.pose_net.num_layers);
+    v.field("weights", o.pose_net.weights);
+  });
 }
 
 template <typename V>
@@ -55,6 +83,13 @@ void visit(V& v, train::TrainOptions& o) {
   v.field("threads", o.threads);
   v.field("device", o.device);
   v.field("resume", o.resume);
+  v.field("lr_decay_at", o.lr_decay_at);
+  v.field("lr_decay_factor", o.lr_decay_factor);
+  v.field("checkpoint_every", o.checkpoint_every);
+  v.field("keep_checkpoints", o.keep_checkpoints);
+  v.field("val_every", o.val_every);
+  v.field("val_batches", o.val_batches);
+  v.field("max_bad_steps", o.max_bad_steps);
 }
 
 template <typename V>
@@ -66,8 +101,12 @@ void visit(V& v, eval::EvalOptions& o) {
 
 template <typename V>
 void visit(V& v, Config& c) {
-  v.section("data", [&] { visit(v, c.data); });
+  v.section("data", [&] {
+    visit(v, c.data);
+    v.section("augment", [&] { visit(v, c.augment); });
+  });
   v.section("model", [&] { visit(v, c.model); });
+  v.section("loss", [&] { visit(v, c.loss); });
   v.section("train", [&] { visit(v, c.train); });
   v.section("eval", [&] { visit(v, c.eval); });
 }
@@ -319,9 +358,39 @@ void apply_override(YAML::Node root, const std::string& assignment) {
 
 }  // namespace
 
+train::MonoTrainerOptions mono_trainer_options(const Config& c, const std::string& resolved_yaml) {
+  train::MonoTrainerOptions o;
+  o.data = c.data;
+  o.augment = c.augment;
+  o.depth = c.model.depth;
+  o.pose_net = c.model.pose_net;
+  o.pose = c.model.pose;
+  o.loss = c.loss;
+  o.loss.min_depth = c.model.depth.min_depth;
+  o.loss.max_depth = c.model.depth.max_depth;
+  o.train = c.train;
+  o.config_yaml = resolved_yaml;
+  return o;
+}
+
+eval::MonoEvalOptions mono_eval_options(const Config& c, const std::string& checkpoint) {
+  eval::MonoEvalOptions o;
+  o.data = c.data;
+  o.depth = c.model.depth;
+  o.eval = c.eval;
+  o.pose_source = c.model.pose.source;
+  o.checkpoint = checkpoint;
+  o.device = c.train.device;
+  return o;
+}
+
 void Config::Check() const {
   data.Check();
+  augment.Check();
+  model.depth.Check();
   model.pose.Check();
+  model.pose_net.Check();
+  loss.Check();
   train.Check();
   eval.Check();
 }

@@ -6,20 +6,28 @@
 #include <string>
 #include <vector>
 
+#include "fusiondepth/data/augment.h"
 #include "fusiondepth/data/options.h"
+#include "fusiondepth/eval/mono_eval.h"
 #include "fusiondepth/eval/options.h"
+#include "fusiondepth/losses/photometric.h"
 #include "fusiondepth/nets/options.h"
+#include "fusiondepth/train/mono_trainer.h"
 #include "fusiondepth/train/options.h"
 
 namespace fd::config {
 
 struct ModelConfig {
-  nets::PoseOptions pose;
+  nets::DepthNetOptions depth;    // model.depth
+  nets::PoseOptions pose;         // model.pose.source
+  nets::PoseNetOptions pose_net;  // model.pose.num_layers, model.pose.weights
 };
 
 struct Config {
   data::DatasetOptions data;
+  data::AugmentOptions augment;  // data.augment
   ModelConfig model;
+  losses::MonoLossOptions loss;  // loss.alpha, loss.smoothness, loss.automask (depth range from model.depth)
   train::TrainOptions train;
   eval::EvalOptions eval;
 
@@ -41,5 +49,9 @@ std::string to_yaml(const Config& config);
 
 // Writes to_yaml(config) atomically.
 void save_config(const std::string& path, const Config& config);
+
+// The option structs of each stage, from the config.
+train::MonoTrainerOptions mono_trainer_options(const Config& config, const std::string& resolved_yaml);
+eval::MonoEvalOptions mono_eval_options(const Config& config, const std::string& checkpoint);
 
 }  // namespace fd::config

@@ -13,4 +13,47 @@ struct PoseOptions {
   void Check() const;
 };
 
+// The ResNet encoder (not a config section of its own: DepthNetOptions and PoseNetOptions fill it).
+struct ResNetOptions {
+  // Depth of the ResNet: 18, 34 (basic blocks) or 50 (bottleneck blocks).
+  int num_layers = 18;
+  // Images stacked along the channels: the input has 3 * num_input_images channels (2 for the
+  // PoseNet's encoder, which sees two frames).
+  int num_input_images = 1;
+
+  void Check() const;
+};
+
+// The DepthNet (`model.depth`): ResNet encoder + Monodepth2 depth decoder (+ uncertainty heads).
+struct DepthNetOptions {
+  // Encoder depth: 18, 34 or 50.
+  int num_layers = 18;
+  // Depth range of the sigmoid disparity, metres: disp 1 -> min_depth, disp 0 -> max_depth.
+  double min_depth = 0.1;
+  double max_depth = 100.0;
+  // > 0: initialise the disparity heads so that the initial depth is about init_depth metres (in
+  // (min_depth, max_depth)); needed with ground-truth poses. 0: default initialisation (about
+  // 2 * min_depth at the start).
+  double init_depth = 0.0;
+  // Uncertainty heads: log-variance of the inverse depth at every scale.
+  bool uncertainty = true;
+  // Output scales 0..num_scales-1 (full resolution down to 1/8), 1 to 4.
+  int num_scales = 4;
+  // Optional encoder weights: a file written by Python's torch.save(resnet.state_dict(), path)
+  // (e.g. ImageNet weights) or by save_resnet_weights. Empty: random initialisation.
+  std::string weights = "";
+
+  void Check() const;
+};
+
+// The PoseNet's network (`model.pose`, beside `source`): a separate ResNet encoder on two frames.
+struct PoseNetOptions {
+  // Encoder depth: 18, 34 or 50.
+  int num_layers = 18;
+  // Optional encoder weights (3-channel files are repeated over the 6 input channels / 2).
+  std::string weights = "";
+
+  void Check() const;
+};
+
 }  // namespace fd::nets

@@ -25,6 +25,18 @@ struct TrainOptions {
   std::string device = "auto";
   // Resume from out_dir/last.pt when it exists.
   bool resume = false;
+  // The learning rate is multiplied by lr_decay_factor after this fraction of the steps
+  // (the paper: 15 of 20 epochs = 0.75).
+  double lr_decay_at = 0.75;
+  double lr_decay_factor = 0.1;
+  // Write a checkpoint every N steps (0 = only at the end); keep the newest keep_checkpoints.
+  int64_t checkpoint_every = 500;
+  int keep_checkpoints = 2;
+  // Validation loss on the test sequences every N steps (0 = never), over val_batches batches.
+  int64_t val_every = 0;
+  int val_batches = 4;
+  // Stop after this many consecutive steps with a non-finite loss or gradient.
+  int max_bad_steps = 10;
 
   void Check() const;
 };

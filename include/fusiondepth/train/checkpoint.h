@@ -1,0 +1,35 @@
+// Training checkpoints: modules, optimiser, counters and RNG states in one LibTorch archive,
+// written atomically (temporary file, fsync, rename), so a killed run never leaves a torn file.
+#pragma once
+
+#include <torch/nn/module.h>
+#include <torch/optim/optimizer.h>
+
+#include <cstdint>
+#include <string>
+#include <utility>
+#include <vector>
+
+namespace fd::train {
+
+struct TrainState {
+  int64_t step = 0;            // optimiser steps done
+  int64_t skipped_steps = 0;   // steps skipped for a non-finite loss
+  uint64_t augment_rng = 0;    // state of the augmentation RNG
+  double last_loss = 0.0;
+};
+
+using NamedModules = std::vector<std::pair<std::string, torch::nn::Module*>>;
+
+// Writes modules (parameters and buffers), the optimiser state (may be null), the counters and
+// LibTorch's default CPU generator state.
+void save_checkpoint(const std::string& path, const NamedModules& modules,
+                     torch::optim::Optimizer* optimizer, const TrainState& state);
+
+// Restores what save_checkpoint wrote. Missing modules or shape mismatches (a checkpoint of
+// another architecture) throw FileError naming the path. With optimizer == nullptr only the
+// weights are read (evaluation). Returns the counters.
+TrainState load_checkpoint(const std::string& path, const NamedModules& modules,
+                           torch::optim::Optimizer* optimizer);
+
+}  // namespace fd::train

@@ -1,0 +1,157 @@
+#include "fusiondepth/eval/mono_eval.h"
+
+#include <torch/torch.h>
+
+#include <algorithm>
+#include <chrono>
+#include <filesystem>
+
+#include "fusiondepth/core/check.h"
+#include "fusiondepth/core/progress.h"
+#include "fusiondepth/data/kitti_odometry.h"
+#include "fusiondepth/io/colormap.h"
+#include "fusiondepth/io/image.h"
+#include "fusiondepth/io/npy.h"
+#include "fusiondepth/io/text.h"
+#include "fusiondepth/nets/depth_net.h"
+#include "fusiondepth/train/checkpoint.h"
+#include "fusiondepth/train/mono_trainer.h"
+
+namespace fd::eval {
+
+namespace fs = std::filesystem;
+namespace F = torch::nn::functional;
+
+bool MonoEvalOptions::median_scaling() const {
+  if (eval.median_scaling == "auto") return pose_source != "gt";
+  return eval.median_scaling == "true";
+}
+
+namespace {
+
+nets::DepthNet load_depth_net(const nets::DepthNetOptions& options, const std::string& checkpoint,
+                              const torch::Device& device) {
+  nets::DepthNet net(options);
+  train::NamedModules named{{"depth", net.get()}};
+  train::load_checkpoint(checkpoint, named, nullptr);
+  net->to(device);
+  net->eval();
+  return net;
+}
+
+// Scaled disparity (inverse depth) at the network resolution for one image [1,3,H,W].
+torch::Tensor predict_inv_depth(nets::DepthNet& net, const torch::Tensor& image,
+                                const nets::DepthNetOptions& options) {
+  torch::NoGradGuard no_grad;
+  const auto out = net->forward(image);
+  return nets::disp_to_inv_depth(out.disp[0], options.min_depth, options.max_depth);
+}
+
+torch::Tensor resize_to(const torch::Tensor& map, int64_t h, int64_t w) {  // [1,1,h0,w0] -> [h,w]
+  return F::interpolate(map, F::InterpolateFuncOptions()
+                                 .size(std::vector<int64_t>{h, w})
+                                 .mode(torch::kBilinear)
+                                 .align_corners(false))
+      .squeeze(0)
+      .squeeze(0);
+}
+
+}  // namespace
+
+MonoEvalResult evaluate_mono(const MonoEvalOptions& o) {
+  o.data.Check();
+  o.depth.Check();
+  o.eval.Check();
+  const auto device = train::resolve_device(o.device);
+  auto net = load_depth_net(o.depth, o.checkpoint, device);
+  data::DatasetOptions dopt = o.data;
+  dopt.frame_ids = {0};
+  data::KittiReadOptions read;
+  read.load_depth = true;
+  data::KittiOdometry dataset(dopt, o.data.test_sequences, read);
+  MonoEvalResult result;
+  result.median_scaling = o.median_scaling();
+  DepthErrorOptions metric;
+  metric.min_depth = o.eval.min_depth;
+  metric.max_depth = o.eval.max_depth;
+  metric.median_scaling = result.median_scaling;
+  if (!o.out_dir.empty()) io::create_directories(o.out_dir);
+  ErrorAccumulator acc;
+  core::ProgressOptions po;
+  po.unit = "frames";
+  core::Progress progress("evaluate mono", static_cast<int64_t>(dataset.size()), po);
+  const size_t stride = std::max<size_t>(1, dataset.size() / static_cast<size_t>(std::max(1, o.previews)));
+  double predict_seconds = 0;
+  for (size_t i = 0; i < dataset.size(); ++i) {
+    const auto sample = dataset.get(i);
+    const auto gt = sample.depth[0];
+    progress.step();
+    if (!((gt > metric.min_depth) & (gt < metric.max_depth)).any().item<bool>()) {
+      ++result.errors.skipped_no_gt;
+      continue;
+    }
+    const auto t0 = std::chrono::steady_clock::now();
+    auto inv = predict_inv_depth(net, sample.images[0].unsqueeze(0).to(device), o.depth).cpu();
+    predict_seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    auto pred = 1.0 / resize_to(inv, gt.size(0), gt.size(1)).clamp_min(1e-6);
+    const std::string name = sample.sequence + "_" + data::frame_name(sample.frame);
+    FrameErrors frame{name, compute_depth_errors(pred, gt, metric)};
+    acc.add(frame.errors);
+    result.errors.frames.push_back(frame);
+    if (!o.out_dir.empty() && o.previews > 0 && i % stride == 0) {
+      auto rgb = F::interpolate(sample.images[0].unsqueeze(0),
+                                F::InterpolateFuncOptions()
+                                    .size(std::vector<int64_t>{gt.size(0), gt.size(1)})
+                                    .mode(torch::kBilinear)
+                                    .align_corners(false))[0];
+      auto shown = pred * frame.errors.scale;
+      auto panel = torch::cat({rgb, io::colorize_depth(gt), io::colorize_depth(shown)}, 1);
+      io::write_rgb((fs::path(o.out_dir) / "previews" / (name + ".png")).string(), panel);
+    }
+  }
+  progress.finish();
+  FD_CHECK(acc.count() > 0, "no test frame with valid ground truth in sequences of ", o.data.root);
+  result.errors.mean = acc.mean();
+  result.seconds_per_frame = predict_seconds / static_cast<double>(acc.count());
+  if (!o.out_dir.empty()) write_frame_csv((fs::path(o.out_dir) / "frames.csv").string(), result.errors.frames);
+  return result;
+}
+
+int64_t infer_mono_folder(const std::string& input_dir, const std::string& out_dir,
+                          const InferOptions& o) {
+  o.depth.Check();
+  FD_CHECK_ARG(o.format == "png" || o.format == "npy", "infer format must be png or npy, got '", o.format, "'");
+  FD_CHECK_FILE(fs::is_directory(input_dir), "input folder not found: ", input_dir);
+  std::vector<fs::path> images;
+  for (const auto& e : fs::directory_iterator(input_dir)) {
+    auto ext = e.path().extension().string();
+    std::transform(ext.begin(), ext.end(), ext.begin(), ::tolower);
+    if (e.is_regular_file() && (ext == ".png" || ext == ".jpg" || ext == ".jpeg")) images.push_back(e.path());
+  }
+  std::sort(images.begin(), images.end());
+  FD_CHECK_FILE(!images.empty(), "no .png/.jpg images in ", input_dir);
+  const auto device = train::resolve_device(o.device);
+  auto net = load_depth_net(o.depth, o.checkpoint, device);
+  io::create_directories(out_dir);
+  core::ProgressOptions po;
+  po.unit = "img";
+  core::Progress progress("infer mono", static_cast<int64_t>(images.size()), po);
+  for (const auto& path : images) {
+    io::ImageSize size;
+    auto image = io::read_rgb(path.string(), o.height, o.width, &size);
+    auto inv = predict_inv_depth(net, image.unsqueeze(0).to(device), o.depth).cpu();
+    auto depth = 1.0 / resize_to(inv, size.height, size.width).clamp_min(1e-6);
+    const auto stem = (fs::path(out_dir) / path.stem()).string();
+    if (o.format == "png") {
+      io::write_depth_png(stem + ".png", depth);
+    } else {
+      io::write_npy(stem + ".npy", depth.contiguous());
+    }
+    if (o.previews) io::write_depth_preview(stem + "_depth.png", depth);
+    progress.step();
+  }
+  progress.finish();
+  return static_cast<int64_t>(images.size());
+}
+
+}  // namespace fd::eval

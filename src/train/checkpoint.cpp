@@ -1,0 +1,80 @@
+#include "fusiondepth/train/checkpoint.h"
+
+#include <torch/torch.h>
+
+#include <ATen/CPUGeneratorImpl.h>
+
+#include <filesystem>
+#include <sstream>
+
+#include "fusiondepth/core/check.h"
+#include "fusiondepth/io/text.h"
+
+namespace fd::train {
+
+void save_checkpoint(const std::string& path, const NamedModules& modules,
+                     torch::optim::Optimizer* optimizer, const TrainState& state) {
+  torch::serialize::OutputArchive archive;
+  for (const auto& [name, module] : modules) {
+    torch::serialize::OutputArchive sub;
+    module->save(sub);
+    archive.write("module." + name, sub);
+  }
+  if (optimizer != nullptr) {
+    torch::serialize::OutputArchive sub;
+    optimizer->save(sub);
+    archive.write("optimizer", sub);
+  }
+  archive.write("state.step", torch::tensor(state.step, torch::kInt64));
+  archive.write("state.skipped_steps", torch::tensor(state.skipped_steps, torch::kInt64));
+  archive.write("state.augment_rng", torch::tensor(static_cast<int64_t>(state.augment_rng), torch::kInt64));
+  archive.write("state.last_loss", torch::tensor(state.last_loss, torch::kFloat64));
+  archive.write("state.cpu_rng", at::detail::getDefaultCPUGenerator().get_state());
+  std::ostringstream buffer;
+  archive.save_to(buffer);
+  io::write_file_atomic(path, buffer.str());
+}
+
+TrainState load_checkpoint(const std::string& path, const NamedModules& modules,
+                           torch::optim::Optimizer* optimizer) {
+  FD_CHECK_FILE(std::filesystem::exists(path), "checkpoint not found: ", path);
+  torch::serialize::InputArchive archive;
+  try {
+    archive.load_from(path);
+  } catch (const std::exception&) {
+    FD_CHECK_FILE(false, "cannot read checkpoint ", path, " (corrupt or not a fusiondepth checkpoint)");
+  }
+  for (const auto& [name, module] : modules) {
+    torch::serialize::InputArchive sub;
+    FD_CHECK_FILE(archive.try_read("module." + name, sub), "checkpoint ", path, " has no '", name,
+                  "' network (a checkpoint of another stage?)");
+    try {
+      module->load(sub);
+    } catch (const std::exception& e) {
+      std::string what = e.what();
+      what = what.substr(0, what.find('\n'));
+      FD_CHECK_FILE(false, "checkpoint ", path, " does not match the '", name,
+                    "' network (another architecture or options?): ", what);
+    }
+  }
+  TrainState state;
+  auto read_scalar = [&](const char* key) {
+    torch::Tensor t;
+    FD_CHECK_FILE(archive.try_read(key, t), "checkpoint ", path, " lacks '", key, "'");
+    return t;
+  };
+  state.step = read_scalar("state.step").item<int64_t>();
+  state.skipped_steps = read_scalar("state.skipped_steps").item<int64_t>();
+  state.augment_rng = static_cast<uint64_t>(read_scalar("state.augment_rng").item<int64_t>());
+  state.last_loss = read_scalar("state.last_loss").item<double>();
+  if (optimizer != nullptr) {
+    torch::serialize::InputArchive sub;
+    FD_CHECK_FILE(archive.try_read("optimizer", sub), "checkpoint ", path, " has no optimiser state");
+    optimizer->load(sub);
+    at::Generator generator = at::detail::getDefaultCPUGenerator();
+    generator.set_state(read_scalar("state.cpu_rng"));
+  }
+  return state;
+}
+
+}  // namespace fd::train

@@ -1,0 +1,159 @@
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+#include <cmath>
+
+#include "fusiondepth/geometry/camera.h"
+#include "fusiondepth/geometry/projection.h"
+#include "fusiondepth/geometry/se3.h"
+#include "fusiondepth/losses/photometric.h"
+
+namespace fd::losses {
+namespace {
+
+// Plain per-pixel SSIM loss with explicit reflection padding, in double.
+double reference_ssim_loss(const torch::Tensor& x, const torch::Tensor& y, int64_t b, int64_t c, int64_t i,
+                           int64_t j) {
+  const int64_t h = x.size(2), w = x.size(3);
+  auto reflect = [](int64_t k, int64_t n) { return k < 0 ? -k : (k >= n ? 2 * n - 2 - k : k); };
+  double mx = 0, my = 0, xx = 0, yy = 0, xy = 0;
+  for (int di = -1; di <= 1; ++di) {
+    for (int dj = -1; dj <= 1; ++dj) {
+      const double a = x[b][c][reflect(i + di, h)][reflect(j + dj, w)].item<double>();
+      const double bb = y[b][c][reflect(i + di, h)][reflect(j + dj, w)].item<double>();
+      mx += a / 9;
+      my += bb / 9;
+      xx += a * a / 9;
+      yy += bb * bb / 9;
+      xy += a * bb / 9;
+    }
+  }
+  const double c1 = 1e-4, c2 = 9e-4;
+  const double sx = xx - mx * mx, sy = yy - my * my, sxy = xy - mx * my;
+  const double ssim = (2 * mx * my + c1) * (2 * sxy + c2) / ((mx * mx + my * my + c1) * (sx + sy + c2));
+  return std::min(1.0, std::max(0.0, (1 - ssim) / 2));
+}
+
+TEST(Ssim, MatchesAPlainReference) {
+  auto x = torch::rand({2, 3, 5, 6}, torch::kFloat64);
+  auto y = (x + 0.2 * torch::rand({2, 3, 5, 6}, torch::kFloat64)).clamp(0, 1);
+  auto loss = ssim_loss(x, y);
+  ASSERT_EQ(loss.sizes(), x.sizes());
+  for (int64_t b = 0; b < 2; ++b)
+    for (int64_t c = 0; c < 3; ++c)
+      for (int64_t i = 0; i < 5; ++i)
+        for (int64_t j = 0; j < 6; ++j)
+          ASSERT_NEAR(loss[b][c][i][j].item<double>(), reference_ssim_loss(x, y, b, c, i, j), 1e-10)
+              << b << c << i << j;
+  EXPECT_NEAR(ssim_loss(x, x).abs().max().item<double>(), 0, 1e-12);
+}
+
+TEST(Photometric, ErrorIsTheWeightedSumOfSsimAndL1) {
+  auto x = torch::rand({1, 3, 8, 8}), y = torch::rand({1, 3, 8, 8});
+  auto e = photometric_error(x, y, 0.85);
+  auto expected = 0.85 * ssim_loss(x, y).mean(1, true) + 0.15 * (x - y).abs().mean(1, true);
+  EXPECT_TRUE(torch::allclose(e, expected));
+  EXPECT_TRUE(torch::allclose(photometric_error(x, y, 0.0), (x - y).abs().mean(1, true)));
+}
+
+TEST(Smoothness, IsZeroForConstantDisparityAndEdgeAware) {
+  auto image = torch::zeros({1, 3, 8, 8});
+  EXPECT_NEAR(smoothness_loss(torch::full({1, 1, 8, 8}, 0.3), image).item<float>(), 0, 1e-9);
+  auto step = torch::zeros({1, 1, 8, 8});
+  step.index_put_({torch::indexing::Slice(), torch::indexing::Slice(), torch::indexing::Slice(), torch::indexing::Slice(4)}, 1.0);
+  const float flat = smoothness_loss(step, image).item<float>();
+  auto edge_image = step.expand({1, 3, 8, 8}).clone();  // the image has the same edge
+  const float at_edge = smoothness_loss(step, edge_image).item<float>();
+  EXPECT_GT(flat, 0);
+  EXPECT_NEAR(at_edge, flat * std::exp(-1.0f), 1e-6);
+}
+
+struct PlaneScene {
+  torch::Tensor K, inv_K, source, target, src_from_tgt, depth;
+};
+
+// A smooth texture seen by a camera translated 0.3 m along x, fronto-parallel plane at 8 m.
+PlaneScene plane_scene(int64_t h, int64_t w, torch::Dtype dtype = torch::kFloat32) {
+  PlaneScene s;
+  s.K = geometry::make_intrinsics(0.58 * w, 0.58 * w, (w - 1) / 2.0, (h - 1) / 2.0).unsqueeze(0).to(dtype);
+  s.inv_K = torch::linalg::inv(s.K);
+  auto ys = torch::arange(h, dtype).view({1, 1, h, 1}), xs = torch::arange(w, dtype).view({1, 1, 1, w});
+  s.source = torch::cat({0.5 + 0.4 * torch::sin(xs * 0.37 + ys * 0.11), 0.5 + 0.4 * torch::cos(xs * 0.23 - ys * 0.29),
+                         0.5 + 0.3 * torch::sin(xs * 0.13 + ys * 0.41)},
+                        1);
+  s.depth = torch::full({1, 1, h, w}, 8.0, dtype);
+  s.src_from_tgt = geometry::translation_pose(torch::tensor({{0.3, 0.0, 0.0}}, dtype));
+  s.target = geometry::warp_to_target(s.source, s.depth, s.inv_K, s.K, s.src_from_tgt).image;
+  return s;
+}
+
+torch::Tensor disp_for_depth(const torch::Tensor& depth, double min_depth, double max_depth) {
+  const double min_disp = 1 / max_depth, max_disp = 1 / min_depth;
+  return (1 / depth - min_disp) / (max_disp - min_disp);
+}
+
+TEST(MonoLoss, VanishesAtTheTrueDepthAndGrowsAwayFromIt) {
+  const int64_t h = 32, w = 64;
+  auto s = plane_scene(h, w);
+  MonoLossOptions o;
+  o.automask = false;
+  o.smoothness = 0;
+  auto run = [&](double depth) {
+    MonoLossInputs in;
+    in.target = s.target;
+    in.sources = {s.source};
+    in.src_from_tgt = {s.src_from_tgt};
+    // Scales 0..3 at their own resolutions: the loss upsamples them to full resolution.
+    for (int k = 0; k < 4; ++k) {
+      in.disp.push_back(disp_for_depth(torch::full({1, 1, h >> k, w >> k}, depth), o.min_depth, o.max_depth));
+    }
+    in.K = s.K;
+    in.inv_K = s.inv_K;
+    return mono_loss(in, o);
+  };
+  const auto exact = run(8.0);
+  EXPECT_LT(exact.total.item<float>(), 1e-4);
+  EXPECT_EQ(exact.reprojection.size(), 4u);
+  EXPECT_GT(run(4.0).total.item<float>(), 50 * std::max(exact.total.item<float>(), 1e-5f));
+}
+
+TEST(MonoLoss, AutomaskDropsPixelsThatAStaticSourceExplains) {
+  const int64_t h = 32, w = 64;
+  auto s = plane_scene(h, w);
+  MonoLossInputs in;
+  in.target = s.target;
+  in.sources = {s.target.clone()};  // the "source" did not move: identity explains everything
+  in.src_from_tgt = {s.src_from_tgt};
+  in.disp = {disp_for_depth(torch::full({1, 1, h, w}, 8.0), 0.1, 100)};
+  in.K = s.K;
+  in.inv_K = s.inv_K;
+  MonoLossOptions o;
+  auto masked = mono_loss(in, o);
+  EXPECT_LT(masked.automask_fraction, 0.05);
+  o.automask = false;
+  auto unmasked = mono_loss(in, o);
+  EXPECT_GT(unmasked.total.item<float>(), masked.total.item<float>());
+}
+
+TEST(Warp, GradientWithRespectToDepthMatchesFiniteDifferences) {
+  const int64_t h = 12, w = 20;
+  auto s = plane_scene(h, w, torch::kFloat64);
+  auto depth = (s.depth + 0.5 * torch::rand({1, 1, h, w}, torch::kFloat64)).requires_grad_(true);
+  auto weights = torch::rand({1, 3, h, w}, torch::kFloat64);
+  auto f = [&](const torch::Tensor& d) {
+    return (geometry::warp_to_target(s.source, d, s.inv_K, s.K, s.src_from_tgt).image * weights).sum();
+  };
+  f(depth).backward();
+  auto grad = depth.grad();
+  const double eps = 1e-6;
+  for (auto [i, j] : {std::pair<int, int>{3, 4}, {6, 10}, {8, 15}}) {
+    auto p = depth.detach().clone(), m = depth.detach().clone();
+    p[0][0][i][j] += eps;
+    m[0][0][i][j] -= eps;
+    const double numeric = (f(p).item<double>() - f(m).item<double>()) / (2 * eps);
+    EXPECT_NEAR(grad[0][0][i][j].item<double>(), numeric, 1e-6 + 1e-4 * std::abs(numeric)) << i << "," << j;
+  }
+}
+
+}  // namespace
+}  // namespace fd::losses

@@ -1,0 +1,190 @@
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+#include <filesystem>
+
+#include "fusiondepth/data/augment.h"
+#include "fusiondepth/data/synthetic.h"
+#include "fusiondepth/eval/mono_eval.h"
+#include "fusiondepth/geometry/camera.h"
+#include "fusiondepth/geometry/projection.h"
+#include "fusiondepth/geometry/se3.h"
+#include "fusiondepth/io/text.h"
+#include "fusiondepth/nets/depth_net.h"
+#include "fusiondepth/train/checkpoint.h"
+#include "fusiondepth/train/mono_trainer.h"
+#include "test_utils.h"
+
+namespace fd::train {
+namespace {
+
+using fd::testing::error_of;
+using fd::testing::temp_dir;
+
+TEST(Augment, ColorJitterIdentityAndHsvRoundTrip) {
+  auto images = torch::rand({2, 3, 6, 7});
+  auto ones = torch::ones({2}), zeros = torch::zeros({2});
+  EXPECT_TRUE(torch::allclose(data::color_jitter(images, ones, ones, ones, zeros), images, 1e-5, 1e-5));
+  EXPECT_TRUE(torch::allclose(data::color_jitter(images, ones, ones, ones, ones), images, 1e-4, 1e-4));
+  auto darker = data::color_jitter(images, torch::full({2}, 0.5), ones, ones, zeros);
+  EXPECT_TRUE(torch::allclose(darker, images * 0.5, 1e-5, 1e-5));
+  // A hue shift keeps the brightness (max channel) and changes the colours.
+  auto shifted = data::color_jitter(images, ones, ones, ones, torch::full({2}, 0.25));
+  EXPECT_TRUE(torch::allclose(std::get<0>(shifted.max(1)), std::get<0>(images.max(1)), 1e-5, 1e-5));
+  EXPECT_GT((shifted - images).abs().mean().item<float>(), 0.05);
+}
+
+// Flipping the images, K and poses must give the mirrored warp: warp(flip) == flip(warp).
+TEST(Augment, FlipMirrorsImagesIntrinsicsAndPosesConsistently) {
+  const int64_t h = 16, w = 24;
+  data::Batch batch;
+  batch.frame_ids = {0, 1};
+  batch.images = {torch::rand({1, 3, h, w}), torch::rand({1, 3, h, w})};
+  batch.K = geometry::make_intrinsics(20, 20, 10.3, 7.6).unsqueeze(0);
+  batch.inv_K = torch::linalg::inv(batch.K);
+  auto aa = torch::tensor({{0.02, -0.05, 0.01}}, torch::kFloat64);
+  batch.poses = {torch::eye(4, torch::kFloat64).unsqueeze(0),
+                 geometry::pose_from_axis_angle(aa, torch::tensor({{0.4, 0.1, 0.8}}, torch::kFloat64))};
+  batch.sequences = {"00"};
+  batch.frames = {0};
+  data::AugmentOptions o;
+  o.flip_probability = 1.0;
+  o.jitter_probability = 0.0;
+  data::Rng rng(1);
+  auto flipped = data::augment(batch, o, rng);
+  EXPECT_TRUE(torch::equal(flipped.batch.image(0), batch.image(0).flip({3})));
+  EXPECT_NEAR(flipped.batch.K[0][0][2].item<float>(), w - 1 - 10.3, 1e-5);
+  auto depth = 5.0 + torch::rand({1, 1, h, w}) * 3;
+  auto warp = geometry::warp_to_target(batch.image(1), depth, batch.inv_K, batch.K, batch.src_from_tgt(1));
+  auto warp_f = geometry::warp_to_target(flipped.batch.image(1), depth.flip({3}), flipped.batch.inv_K,
+                                         flipped.batch.K, flipped.batch.src_from_tgt(1));
+  EXPECT_TRUE(torch::allclose(warp_f.image, warp.image.flip({3}), 1e-4, 1e-4));
+  // Without flips nothing changes, and the same RNG state gives the same decisions.
+  o.flip_probability = 0;
+  data::Rng a(5), b(5);
+  auto none = data::augment(batch, o, a);
+  EXPECT_TRUE(torch::equal(none.batch.image(1), batch.image(1)));
+  EXPECT_EQ(a.state(), (data::augment(batch, o, b), b.state()));
+}
+
+// A tiny synthetic dataset for the training tests (64x192: divisible by the network's stride 32).
+std::string tiny_dataset(const std::string& dir) {
+  data::SyntheticOptions so;
+  so.sequences = {"00", "09"};
+  so.frames = 8;
+  so.height = 64;
+  so.width = 192;
+  so.seed = 2;
+  so.velodyne = false;
+  data::make_synthetic(dir, so);
+  return dir;
+}
+
+MonoTrainerOptions tiny_options(const std::string& root, const std::string& out) {
+  MonoTrainerOptions o;
+  o.data.root = root;
+  o.data.height = 64;
+  o.data.width = 192;
+  o.data.train_sequences = {"00"};
+  o.data.test_sequences = {"09"};
+  o.data.num_workers = 1;
+  o.depth.init_depth = 10;
+  o.pose.source = "gt";
+  o.train.out_dir = out;
+  o.train.batch_size = 2;
+  o.train.lr = 1e-4;
+  o.train.threads = 2;
+  o.train.device = "cpu";
+  o.train.checkpoint_every = 2;
+  return o;
+}
+
+std::vector<std::string> loss_column(const std::string& log) {
+  std::vector<std::string> losses;
+  const auto lines = io::read_lines(log);
+  for (size_t i = 1; i < lines.size(); ++i) {
+    const auto a = lines[i].find(','), b = lines[i].find(',', a + 1), c = lines[i].find(',', b + 1);
+    losses.push_back(lines[i].substr(b + 1, c - b - 1));
+  }
+  return losses;
+}
+
+TEST(TrainMono, OverfitsOneTinyBatch) {
+  const auto dir = temp_dir();
+  auto o = tiny_options(tiny_dataset(dir + "/data"), dir + "/run");
+  o.augment.flip_probability = 0;
+  o.augment.jitter_probability = 0;
+  // The 8-frame sequence has 6 samples: batch 6 is the same single batch every step.
+  o.train.batch_size = 6;
+  o.train.num_steps = 25;
+  o.train.lr = 3e-4;
+  o.train.lr_decay_at = 1.0;
+  o.train.checkpoint_every = 0;
+  const auto r = train_mono(o);
+  EXPECT_EQ(r.steps, 25);
+  const auto losses = loss_column(dir + "/run/log.csv");
+  ASSERT_EQ(losses.size(), 25u);
+  const double first = std::stod(losses.front()), final_loss = std::stod(losses.back());
+  EXPECT_LT(final_loss, 0.85 * first) << "first " << first << " last " << final_loss;
+}
+
+TEST(TrainMono, CheckpointResumeIsExactAndEvaluates) {
+  const auto dir = temp_dir();
+  const auto root = tiny_dataset(dir + "/data");
+  auto full = tiny_options(root, dir + "/full");
+  full.train.num_steps = 4;
+  train_mono(full);
+  auto part = tiny_options(root, dir + "/part");
+  part.train.num_steps = 2;
+  train_mono(part);
+  EXPECT_TRUE(std::filesystem::exists(dir + "/part/last.pt"));
+  EXPECT_TRUE(std::filesystem::exists(dir + "/part/ckpt_2.pt"));
+  part.train.num_steps = 4;
+  part.train.resume = true;
+  const auto resumed = train_mono(part);
+  EXPECT_EQ(resumed.steps, 4);
+  EXPECT_EQ(loss_column(dir + "/part/log.csv"), loss_column(dir + "/full/log.csv"));
+  // keep_checkpoints = 2: ckpt_2 and ckpt_4 remain.
+  EXPECT_TRUE(std::filesystem::exists(dir + "/part/ckpt_4.pt"));
+
+  eval::MonoEvalOptions eo;
+  eo.data = full.data;
+  eo.depth = full.depth;
+  eo.pose_source = "gt";
+  eo.checkpoint = dir + "/full/last.pt";
+  eo.device = "cpu";
+  eo.out_dir = dir + "/eval";
+  eo.previews = 2;
+  const auto ev = eval::evaluate_mono(eo);
+  EXPECT_FALSE(ev.median_scaling);
+  EXPECT_EQ(ev.errors.frames.size(), 8u);
+  EXPECT_TRUE(std::isfinite(ev.errors.mean.abs_rel));
+  EXPECT_GT(ev.errors.mean.abs_rel, 0);
+  EXPECT_TRUE(std::filesystem::exists(dir + "/eval/frames.csv"));
+  EXPECT_TRUE(std::filesystem::exists(dir + "/eval/previews/09_000000.png"));
+
+  // Inference on a folder of images writes depth at the input resolution.
+  eval::InferOptions io_;
+  io_.depth = full.depth;
+  io_.checkpoint = eo.checkpoint;
+  io_.device = "cpu";
+  io_.height = 64;
+  io_.width = 192;
+  EXPECT_EQ(eval::infer_mono_folder(root + "/sequences/09/image_2", dir + "/infer", io_), 8);
+  EXPECT_TRUE(std::filesystem::exists(dir + "/infer/000003.png"));
+  EXPECT_TRUE(std::filesystem::exists(dir + "/infer/000003_depth.png"));
+
+  // A checkpoint of another architecture is rejected with the path.
+  nets::DepthNetOptions other = full.depth;
+  other.num_layers = 34;
+  nets::DepthNet net(other);
+  NamedModules named{{"depth", net.get()}};
+  auto msg = error_of([&] { load_checkpoint(eo.checkpoint, named, nullptr); });
+  EXPECT_NE(msg.find(eo.checkpoint), std::string::npos) << msg;
+  NamedModules missing{{"mvs", net.get()}};
+  msg = error_of([&] { load_checkpoint(eo.checkpoint, missing, nullptr); });
+  EXPECT_NE(msg.find("no 'mvs' network"), std::string::npos) << msg;
+}
+
+}  // namespace
+}  // namespace fd::train
