@@ -50,16 +50,23 @@ set(FD_SOURCES
   src/data/velodyne.cpp
   src/data/loader.cpp
   src/data/augment.cpp
+  src/data/dtu.cpp
   src/data/synthetic.cpp
   src/data/synthetic_scene.cpp
   src/nets/resnet.cpp
   src/nets/depth_net.cpp
   src/nets/pose_net.cpp
+  src/nets/cas_mvsnet.cpp
   src/losses/photometric.cpp
+  src/losses/mvs_loss.cpp
   src/train/checkpoint.cpp
+  src/train/loop.cpp
   src/train/mono_trainer.cpp
+  src/train/mvs_trainer.cpp
   src/eval/metrics.cpp
   src/eval/mono_eval.cpp
+  src/eval/mvs_eval.cpp
+  src/eval/groups.cpp
   src/eval/evaluate.cpp
 )
 add_library(fusiondepth SHARED ${FD_SOURCES})
@@ -89,6 +96,7 @@ add_executable(fusiondepth_cli
   apps/cmd_velodyne_to_depth.cpp
   apps/cmd_evaluate.cpp
   apps/cmd_train_mono.cpp
+  apps/cmd_train_mvs.cpp
   apps/cmd_infer.cpp
 )
 set_target_properties(fusiondepth_cli PROPERTIES OUTPUT_NAME fusiondepth

@@ -13,6 +13,7 @@ Runner add_evaluate(CLI::App& app) {
   struct Args {
     std::string pred_dir, gt_dir, json, csv, config, mode, checkpoint, out_dir;
     std::vector<std::string> overrides;
+    std::string label;
     bool constant_baseline = false;
     eval::DepthErrorOptions metrics;
   };
@@ -24,6 +25,7 @@ Runner add_evaluate(CLI::App& app) {
   app.add_option("--max-depth", args->metrics.max_depth, "Maximum depth / cap (m)")->capture_default_str();
   app.add_flag("--constant-baseline", args->constant_baseline,
                "Evaluate the per-image constant-depth baseline (median GT depth) instead of --pred-dir");
+  app.add_option("--label", args->label, "Row label of the printed table");
   app.add_option("--json", args->json, "Write the metrics as JSON");
   app.add_option("--csv", args->csv, "Write per-frame metrics as CSV");
   app.add_option("--config", args->config, "Config of a trained model (with --mode)");
@@ -34,20 +36,47 @@ Runner add_evaluate(CLI::App& app) {
   return [=] {
     if (!args->config.empty() || !args->mode.empty()) {
       FD_CHECK_ARG(!args->config.empty() && !args->mode.empty(), "evaluate needs both --config and --mode");
-      FD_CHECK_ARG(args->mode == "mono", "evaluate --mode ", args->mode,
-                   ": only 'mono' exists in this build (mvs and fused come with their stages)");
+      FD_CHECK_ARG(args->mode == "mono" || args->mode == "mvs", "evaluate --mode ", args->mode,
+                   ": this build has mono and mvs (fused comes with the fusion stage)");
       const auto config = config::load_config(args->config, args->overrides);
-      auto o = config::mono_eval_options(
-          config, args->checkpoint.empty() ? config.train.out_dir + "/last.pt" : args->checkpoint);
-      o.out_dir = args->out_dir.empty() ? config.train.out_dir + "/eval_mono" : args->out_dir;
-      const auto r = eval::evaluate_mono(o);
-      std::printf("%s\n%s\n", eval::table_header().c_str(), eval::table_row(r.errors.mean, "mono").c_str());
-      std::printf("frames: %zu, skipped (no valid GT): %lld, median scaling: %s, %.1f ms/frame\n",
-                  r.errors.frames.size(), static_cast<long long>(r.errors.skipped_no_gt),
-                  r.median_scaling ? "on" : "off", 1000 * r.seconds_per_frame);
+      const std::string checkpoint =
+          args->checkpoint.empty() ? config.train.out_dir + "/last.pt" : args->checkpoint;
+      const std::string out_dir = args->out_dir.empty() ? config.train.out_dir + "/eval_" + args->mode : args->out_dir;
+      const std::string label = args->label.empty() ? args->mode : args->label;
+      eval::DepthErrors mean;
+      size_t frames = 0;
+      bool median = false;
+      std::string extra;
+      std::string report;
+      if (args->mode == "mono") {
+        auto o = config::mono_eval_options(config, checkpoint);
+        o.out_dir = out_dir;
+        const auto r = eval::evaluate_mono(o);
+        mean = r.errors.mean;
+        frames = r.errors.frames.size();
+        median = r.median_scaling;
+        extra = eval::groups_json(r.groups);
+        report = fd::core::str_cat("frames: ", frames, ", skipped (no valid GT): ", r.errors.skipped_no_gt,
+                                   ", median scaling: ", median ? "on" : "off", ", ",
+                                   static_cast<int>(1000 * r.seconds_per_frame), " ms/frame");
+      } else {
+        auto o = config::mvs_eval_options(config, checkpoint);
+        o.out_dir = out_dir;
+        const auto r = eval::evaluate_mvs(o);
+        mean = r.all.mean;
+        frames = r.all.frames.size();
+        median = o.eval.median_scaling == "true";
+        extra = fd::core::str_cat("\"coverage\":", r.coverage, ",\"confident\":",
+                                  eval::errors_json(r.confident, static_cast<int64_t>(frames), median), ",",
+                                  eval::groups_json(r.groups));
+        report = fd::core::str_cat("frames: ", frames, ", median scaling: ", median ? "on" : "off", ", ",
+                                   static_cast<int>(1000 * r.seconds_per_frame), " ms/frame; the ",
+                                   static_cast<int>(100 * r.coverage), "% most confident pixels: abs_rel ",
+                                   r.confident.abs_rel, ", rmse ", r.confident.rmse, ", a1 ", r.confident.a1);
+      }
+      std::printf("%s\n%s\n%s\n", eval::table_header().c_str(), eval::table_row(mean, label).c_str(), report.c_str());
       if (!args->json.empty()) {
-        io::write_file_atomic(args->json, eval::errors_json(r.errors.mean, static_cast<int64_t>(r.errors.frames.size()),
-                                                            r.median_scaling) + "\n");
+        io::write_file_atomic(args->json, eval::errors_json(mean, static_cast<int64_t>(frames), median, extra) + "\n");
       }
       return 0;
     }
@@ -60,8 +89,9 @@ Runner add_evaluate(CLI::App& app) {
             ? eval::evaluate_constant_baseline(args->gt_dir, args->metrics)
             : eval::evaluate_directories(args->pred_dir, args->gt_dir, args->metrics);
     std::printf("%s\n%s\n", eval::table_header().c_str(),
-                eval::table_row(result.mean, args->constant_baseline ? "constant (median GT)"
-                                                                     : "predictions")
+                eval::table_row(result.mean, !args->label.empty()        ? args->label
+                                             : args->constant_baseline ? "constant (median GT)"
+                                                                       : "predictions")
                     .c_str());
     std::printf("frames: %zu, skipped (no valid GT): %lld, median scaling: %s\n",
                 result.frames.size(), static_cast<long long>(result.skipped_no_gt),

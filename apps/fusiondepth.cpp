@@ -26,6 +26,8 @@ int main(int argc, char** argv) {
       fd::apps::add_velodyne_to_depth);
   add("train_mono", "Stage 1: train the DepthNet (+ PoseNet) with the monocular loss",
       fd::apps::add_train_mono);
+  add("train_mvs", "Stage 1: train the Cascade MVSNet (self-supervised, or supervised on DTU)",
+      fd::apps::add_train_mvs);
   add("infer", "Depth for a folder of images with a trained model", fd::apps::add_infer);
   add("evaluate", "Depth metrics (the paper's table) of predictions against ground truth",
       fd::apps::add_evaluate);

@@ -43,9 +43,10 @@ echo "train_mono took $(( $(date +%s) - start )) s"
 gt="$data/sequences/09/depth_2"
 echo "== evaluation on test sequence 09"
 "$bin" evaluate --config configs/synthetic/mono.yaml "${set_args[@]}" --mode mono \
-  --json "$out/mono.json" > "$out/mono.txt"
-"$bin" evaluate --gt-dir "$gt" --constant-baseline --json "$out/constant.json" > "$out/constant.txt"
-"$bin" evaluate --pred-dir "$gt" --gt-dir "$data/sequences/09/depth_velo" --json "$out/velodyne_gt.json" \
+  --label "mono (pretrained)" --json "$out/mono.json" > "$out/mono.txt"
+"$bin" evaluate --gt-dir "$gt" --constant-baseline --label "constant (median GT)" --json "$out/constant.json" > "$out/constant.txt"
+"$bin" evaluate --pred-dir "$gt" --gt-dir "$data/sequences/09/depth_velo" \
+  --label "dense GT vs velodyne GT" --json "$out/velodyne_gt.json" \
   > "$out/velodyne_gt.txt"
 
 printf '{"mono": %s, "constant_baseline": %s, "dense_gt_vs_velodyne": %s}\n' \
@@ -53,9 +54,9 @@ printf '{"mono": %s, "constant_baseline": %s, "dense_gt_vs_velodyne": %s}\n' \
 
 echo
 head -n 1 "$out/mono.txt"
-sed -n 2p "$out/mono.txt" | sed 's/^mono        /mono (pretrained)/'
+sed -n 2p "$out/mono.txt"
 sed -n 2p "$out/constant.txt"
-sed -n 2p "$out/velodyne_gt.txt" | sed 's/^predictions    /dense GT vs velodyne GT/'
+sed -n 2p "$out/velodyne_gt.txt"
 sed -n 3p "$out/mono.txt"
 echo
 echo "report: $out/report.json; previews: $out/mono/eval_mono/previews/"

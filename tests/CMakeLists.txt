@@ -17,6 +17,8 @@ add_executable(fusiondepth_tests
   nets/nets_test.cpp
   losses/photometric_test.cpp
   train/train_test.cpp
+  train/mvs_test.cpp
+  nets/cas_mvsnet_test.cpp
   eval/metrics_test.cpp
 )
 target_include_directories(fusiondepth_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})

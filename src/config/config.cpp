@@ -24,6 +24,7 @@ namespace {
 template <typename V>
 void visit(V& v, data::DatasetOptions& o) {
   v.field("root", o.root);
+  v.field("format", o.format);
   v.field("height", o.height);
   v.field("width", o.width);
   v.field("train_sequences", o.train_sequences);
@@ -56,6 +57,17 @@ void visit(V& v, nets::DepthNetOptions& o) {
 }
 
 template <typename V>
+void visit(V& v, nets::CascadeMvsOptions& o) {
+  v.field("num_depths", o.num_depths);
+  v.field("interval_ratios", o.interval_ratios);
+  v.field("depth_min", o.depth_min);
+  v.field("depth_max", o.depth_max);
+  v.field("sampling", o.sampling);
+  v.field("base_channels", o.base_channels);
+  v.field("uncertainty", o.uncertainty);
+}
+
+template <typename V>
 void visit(V& v, losses::MonoLossOptions& o) {
   v.field("alpha", o.alpha);
   v.field("smoothness", o.smoothness);
@@ -63,8 +75,16 @@ void visit(V& v, losses::MonoLossOptions& o) {
 }
 
 template <typename V>
+void visit(V& v, losses::MvsLossOptions& o) {
+  v.field("mvs_mode", o.mode);
+  v.field("mvs_stage_weights", o.stage_weights);
+  v.field("mvs_smoothness", o.smoothness);
+}
+
+template <typename V>
 void visit(V& v, ModelConfig& o) {
   v.section("depth", [&] { visit(v, o.depth); });
+  v.section("mvs", [&] { visit(v, o.mvs); });
   v.section("pose", [&] {
     v.field("source", o.pose.source);
     v.field("num_layers", o.pose_net.num_layers);
@@ -97,6 +117,7 @@ void visit(V& v, eval::EvalOptions& o) {
   v.field("max_depth", o.max_depth);
   v.field("min_depth", o.min_depth);
   v.field("median_scaling", o.median_scaling);
+  v.field("coverage", o.coverage);
 }
 
 template <typename V>
@@ -106,7 +127,10 @@ void visit(V& v, Config& c) {
     v.section("augment", [&] { visit(v, c.augment); });
   });
   v.section("model", [&] { visit(v, c.model); });
-  v.section("loss", [&] { visit(v, c.loss); });
+  v.section("loss", [&] {
+    visit(v, c.loss);
+    visit(v, c.mvs_loss);
+  });
   v.section("train", [&] { visit(v, c.train); });
   v.section("eval", [&] { visit(v, c.eval); });
 }
@@ -384,13 +408,38 @@ eval::MonoEvalOptions mono_eval_options(const Config& c, const std::string& chec
   return o;
 }
 
+train::MvsTrainerOptions mvs_trainer_options(const Config& c, const std::string& resolved_yaml) {
+  train::MvsTrainerOptions o;
+  o.data = c.data;
+  o.mvs = c.model.mvs;
+  o.loss = c.mvs_loss;
+  o.loss.alpha = c.loss.alpha;
+  o.loss.uncertainty = c.model.mvs.uncertainty;
+  o.train = c.train;
+  o.config_yaml = resolved_yaml;
+  return o;
+}
+
+eval::MvsEvalOptions mvs_eval_options(const Config& c, const std::string& checkpoint) {
+  eval::MvsEvalOptions o;
+  o.data = c.data;
+  o.mvs = c.model.mvs;
+  o.eval = c.eval;
+  o.checkpoint = checkpoint;
+  o.device = c.train.device;
+  o.coverage = c.eval.coverage;
+  return o;
+}
+
 void Config::Check() const {
   data.Check();
   augment.Check();
   model.depth.Check();
   model.pose.Check();
   model.pose_net.Check();
+  model.mvs.Check();
   loss.Check();
+  mvs_loss.Check();
   train.Check();
   eval.Check();
 }

@@ -32,6 +32,7 @@ void DatasetOptions::Check() const {
   }
   FD_CHECK_ARG(intrinsics == "calib" || intrinsics == "monodepth2",
                "data.intrinsics must be 'calib' or 'monodepth2', got '", intrinsics, "'");
+  FD_CHECK_ARG(format == "kitti" || format == "dtu", "data.format must be kitti or dtu, got '", format, "'");
   FD_CHECK_ARG(!depth_dir.empty(), "data.depth_dir must not be empty");
   FD_CHECK_ARG(num_workers >= 0 && num_workers <= 64, "data.num_workers must be in [0, 64], got ",
                num_workers);

@@ -31,7 +31,9 @@ namespace {
 
 nets::DepthNet load_depth_net(const nets::DepthNetOptions& options, const std::string& checkpoint,
                               const torch::Device& device) {
-  nets::DepthNet net(options);
+  nets::DepthNetOptions no_imagenet = options;
+  no_imagenet.weights.clear();  // the checkpoint holds all weights
+  nets::DepthNet net(no_imagenet);
   train::NamedModules named{{"depth", net.get()}};
   train::load_checkpoint(checkpoint, named, nullptr);
   net->to(device);
@@ -77,6 +79,7 @@ MonoEvalResult evaluate_mono(const MonoEvalOptions& o) {
   metric.median_scaling = result.median_scaling;
   if (!o.out_dir.empty()) io::create_directories(o.out_dir);
   ErrorAccumulator acc;
+  GroupAccumulator groups;
   core::ProgressOptions po;
   po.unit = "frames";
   core::Progress progress("evaluate mono", static_cast<int64_t>(dataset.size()), po);
@@ -98,6 +101,14 @@ MonoEvalResult evaluate_mono(const MonoEvalOptions& o) {
     FrameErrors frame{name, compute_depth_errors(pred, gt, metric)};
     acc.add(frame.errors);
     result.errors.frames.push_back(frame);
+    const auto label_path = (fs::path(data::sequence_dir(o.data.root, sample.sequence)) / "label_2" /
+                             (data::frame_name(sample.frame) + ".png")).string();
+    if (fs::exists(label_path)) {
+      // Each group uses the frame's median-scaling ratio of all pixels (not its own).
+      DepthErrorOptions fixed = metric;
+      fixed.median_scaling = false;
+      groups.add(pred * frame.errors.scale, gt, io::read_gray_u8(label_path), fixed);
+    }
     if (!o.out_dir.empty() && o.previews > 0 && i % stride == 0) {
       auto rgb = F::interpolate(sample.images[0].unsqueeze(0),
                                 F::InterpolateFuncOptions()
@@ -105,13 +116,15 @@ MonoEvalResult evaluate_mono(const MonoEvalOptions& o) {
                                     .mode(torch::kBilinear)
                                     .align_corners(false))[0];
       auto shown = pred * frame.errors.scale;
-      auto panel = torch::cat({rgb, io::colorize_depth(gt), io::colorize_depth(shown)}, 1);
+      const double scale = io::inverse_depth_scale(gt);  // GT and prediction on one colour scale
+      auto panel = torch::cat({rgb, io::colorize_depth(gt, scale), io::colorize_depth(shown, scale)}, 1);
       io::write_rgb((fs::path(o.out_dir) / "previews" / (name + ".png")).string(), panel);
     }
   }
   progress.finish();
   FD_CHECK(acc.count() > 0, "no test frame with valid ground truth in sequences of ", o.data.root);
   result.errors.mean = acc.mean();
+  result.groups = groups.mean();
   result.seconds_per_frame = predict_seconds / static_cast<double>(acc.count());
   if (!o.out_dir.empty()) write_frame_csv((fs::path(o.out_dir) / "frames.csv").string(), result.errors.frames);
   return result;
@@ -122,6 +135,8 @@ int64_t infer_mono_folder(const std::string& input_dir, const std::string& out_d
   o.depth.Check();
   FD_CHECK_ARG(o.format == "png" || o.format == "npy", "infer format must be png or npy, got '", o.format, "'");
   FD_CHECK_FILE(fs::is_directory(input_dir), "input folder not found: ", input_dir);
+  FD_CHECK_ARG(!fs::exists(out_dir) || !fs::equivalent(input_dir, out_dir),
+               "infer: the output folder must differ from the input folder (", out_dir, ")");
   std::vector<fs::path> images;
   for (const auto& e : fs::directory_iterator(input_dir)) {
     auto ext = e.path().extension().string();

@@ -52,17 +52,21 @@ torch::Tensor apply_colormap(const torch::Tensor& value, double vmin, double vma
   return rgb.permute({2, 0, 1}).contiguous();
 }
 
-torch::Tensor colorize_depth(const torch::Tensor& depth) {
+double inverse_depth_scale(const torch::Tensor& depth) {
+  auto d = depth.detach().to(torch::kCPU, torch::kFloat32);
+  auto valid = torch::isfinite(d) & (d > 0);
+  if (!valid.any().item<bool>()) return 1.0;
+  auto values = 1.0 / d.masked_select(valid).clamp_min(1e-6);
+  const double vmax = torch::quantile(values, 0.95).item<double>();
+  return vmax > 0 ? vmax : values.max().item<double>() + 1e-6;
+}
+
+torch::Tensor colorize_depth(const torch::Tensor& depth, double max_inv_depth) {
   TORCH_CHECK(depth.dim() == 2, "colorize_depth expects [H,W], got ", depth.sizes());
   auto d = depth.detach().to(torch::kCPU, torch::kFloat32);
   auto valid = torch::isfinite(d) & (d > 0);
   auto disp = torch::where(valid, 1.0 / d.clamp_min(1e-6), torch::zeros_like(d));
-  double vmax = 1.0;
-  if (valid.any().item<bool>()) {
-    auto values = disp.masked_select(valid);
-    vmax = torch::quantile(values, 0.95).item<double>();
-    if (!(vmax > 0)) vmax = values.max().item<double>() + 1e-6;
-  }
+  const double vmax = max_inv_depth > 0 ? max_inv_depth : inverse_depth_scale(d);
   auto rgb = apply_colormap(disp, 0.0, vmax, Colormap::kMagma);
   return rgb * valid.unsqueeze(0);
 }

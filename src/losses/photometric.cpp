@@ -72,7 +72,8 @@ MonoLossResult mono_loss(const MonoLossInputs& in, const MonoLossOptions& option
     std::vector<torch::Tensor> ids;
     for (const auto& s : in.sources) ids.push_back(photometric_error(s, in.target, options.alpha));
     identity = torch::cat(ids, 1);
-    identity = identity + torch::randn_like(identity) * 1e-5;
+    // The noise comes from the CPU generator (checkpointed for exact resume) on every device.
+    identity = identity + torch::randn(identity.sizes(), torch::kFloat32).to(identity.options()) * 1e-5;
   }
   torch::Tensor total = torch::zeros({}, in.target.options());
   for (size_t s = 0; s < in.disp.size(); ++s) {

@@ -46,4 +46,30 @@ void PoseNetOptions::Check() const {
                num_layers);
 }
 
+void CascadeMvsOptions::Check() const {
+  FD_CHECK_ARG(num_depths.size() == 3,
+               "model.mvs.num_depths must have 3 entries (stages at 1/4, 1/2 and full resolution), "
+               "got ", num_depths.size());
+  FD_CHECK_ARG(interval_ratios.size() == num_depths.size(),
+               "model.mvs.interval_ratios must have as many entries as model.mvs.num_depths (",
+               num_depths.size(), "), got ", interval_ratios.size());
+  for (size_t k = 0; k < num_depths.size(); ++k) {
+    FD_CHECK_ARG(num_depths[k] >= 2 && num_depths[k] <= 1024,
+                 "model.mvs.num_depths entries must be in [2, 1024], got ", num_depths[k],
+                 " for stage ", k + 1);
+    FD_CHECK_ARG(std::isfinite(interval_ratios[k]) && interval_ratios[k] > 0,
+                 "model.mvs.interval_ratios entries must be positive numbers, got ",
+                 interval_ratios[k], " for stage ", k + 1);
+  }
+  FD_CHECK_ARG(std::isfinite(depth_min) && depth_min > 0,
+               "model.mvs.depth_min must be a positive number, got ", depth_min);
+  FD_CHECK_ARG(std::isfinite(depth_max) && depth_max > depth_min,
+               "model.mvs.depth_max must be greater than model.mvs.depth_min (", depth_min,
+               "), got ", depth_max);
+  FD_CHECK_ARG(sampling == "inverse" || sampling == "uniform",
+               "model.mvs.sampling must be 'inverse' or 'uniform', got '", sampling, "'");
+  FD_CHECK_ARG(base_channels >= 1 && base_channels <= 256,
+               "model.mvs.base_channels must be in [1, 256], got ", base_channels);
+}
+
 }  // namespace fd::nets

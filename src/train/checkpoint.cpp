@@ -29,6 +29,7 @@ void save_checkpoint(const std::string& path, const NamedModules& modules,
   archive.write("state.skipped_steps", torch::tensor(state.skipped_steps, torch::kInt64));
   archive.write("state.augment_rng", torch::tensor(static_cast<int64_t>(state.augment_rng), torch::kInt64));
   archive.write("state.last_loss", torch::tensor(state.last_loss, torch::kFloat64));
+  archive.write("state.last_val", torch::tensor(state.last_val, torch::kFloat64));
   archive.write("state.cpu_rng", at::detail::getDefaultCPUGenerator().get_state());
   std::ostringstream buffer;
   archive.save_to(buffer);
@@ -67,6 +68,7 @@ TrainState load_checkpoint(const std::string& path, const NamedModules& modules,
   state.skipped_steps = read_scalar("state.skipped_steps").item<int64_t>();
   state.augment_rng = static_cast<uint64_t>(read_scalar("state.augment_rng").item<int64_t>());
   state.last_loss = read_scalar("state.last_loss").item<double>();
+  state.last_val = read_scalar("state.last_val").item<double>();
   if (optimizer != nullptr) {
     torch::serialize::InputArchive sub;
     FD_CHECK_FILE(archive.try_read("optimizer", sub), "checkpoint ", path, " has no optimiser state");

@@ -94,6 +94,17 @@ TEST(Config, InvalidValuesAreRejectedByCheck) {
   EXPECT_NE(error_of([] { parse_config("eval:\n  max_depth: -1\n"); }).find("eval.max_depth"),
             std::string::npos);
   EXPECT_NO_THROW(parse_config("train:\n  device: cuda:1\n"));
+  EXPECT_NE(error_of([] { parse_config("model:\n  depth:\n    num_layers: 20\n"); }).find("model.depth.num_layers"),
+            std::string::npos);
+  EXPECT_NE(error_of([] { parse_config("model:\n  pose:\n    num_layers: 7\n"); }).find("model.pose.num_layers"),
+            std::string::npos);
+  EXPECT_NE(error_of([] { parse_config("loss:\n  alpha: 1.5\n"); }).find("loss.alpha"), std::string::npos);
+  EXPECT_NE(error_of([] { parse_config("data:\n  augment:\n    flip_probability: 2\n"); }).find("flip_probability"),
+            std::string::npos);
+  EXPECT_NE(error_of([] { parse_config("train:\n  lr_decay_at: 0\n"); }).find("train.lr_decay_at"),
+            std::string::npos);
+  EXPECT_NE(error_of([] { parse_config("data:\n  augment:\n    flip: 1\n"); }).find("'data.augment.flip'"),
+            std::string::npos);
 }
 
 TEST(Config, SetOverridesAnyKey) {

@@ -117,6 +117,57 @@ TEST(MonoLoss, VanishesAtTheTrueDepthAndGrowsAwayFromIt) {
   EXPECT_GT(run(4.0).total.item<float>(), 50 * std::max(exact.total.item<float>(), 1e-5f));
 }
 
+TEST(MonoLoss, PerPixelMinimumIgnoresASourceThatDoesNotMatch) {
+  const int64_t h = 32, w = 64;
+  auto s = plane_scene(h, w);
+  MonoLossOptions o;
+  o.automask = false;
+  o.smoothness = 0;
+  MonoLossInputs in;
+  in.target = s.target;
+  in.sources = {torch::rand_like(s.source), s.source};  // the first source is noise
+  in.src_from_tgt = {s.src_from_tgt, s.src_from_tgt};
+  in.disp = {disp_for_depth(torch::full({1, 1, h, w}, 8.0), o.min_depth, o.max_depth)};
+  in.K = s.K;
+  in.inv_K = s.inv_K;
+  EXPECT_LT(mono_loss(in, o).total.item<float>(), 1e-4);
+  in.sources = {torch::rand_like(s.source)};
+  in.src_from_tgt = {s.src_from_tgt};
+  EXPECT_GT(mono_loss(in, o).total.item<float>(), 0.1);
+}
+
+TEST(MonoLoss, AveragesScalesAndWeightsSmoothnessByScale) {
+  const int64_t h = 32, w = 64;
+  auto s = plane_scene(h, w);
+  MonoLossOptions o;
+  o.automask = false;  // no noise: the reprojection part is deterministic
+  MonoLossInputs in;
+  in.target = s.target;
+  in.sources = {s.source};
+  in.src_from_tgt = {s.src_from_tgt};
+  in.K = s.K;
+  in.inv_K = s.inv_K;
+  auto ripple = [&](int k) {
+    auto d = disp_for_depth(torch::full({1, 1, h >> k, w >> k}, 8.0), o.min_depth, o.max_depth);
+    return d * (1 + 0.2 * torch::sin(torch::arange(w >> k, torch::kFloat32) * 0.7).view({1, 1, 1, -1}));
+  };
+  in.disp = {ripple(0), ripple(1), ripple(2)};
+  o.smoothness = 0;
+  const double reprojection = mono_loss(in, o).total.item<double>();
+  o.smoothness = 0.5;
+  const double total = mono_loss(in, o).total.item<double>();
+  namespace F = torch::nn::functional;
+  double expected = 0;
+  for (int k = 0; k < 3; ++k) {
+    auto image = k == 0 ? s.target : F::avg_pool2d(s.target, F::AvgPool2dFuncOptions(1 << k).stride(1 << k));
+    auto d = in.disp[k];
+    expected += 0.5 / (1 << k) * smoothness_loss(d / d.mean({2, 3}, true), image).item<double>();
+  }
+  expected /= 3;  // the mean over scales
+  ASSERT_GT(expected, 1e-3);
+  EXPECT_NEAR(total - reprojection, expected, 1e-4 * expected);
+}
+
 TEST(MonoLoss, AutomaskDropsPixelsThatAStaticSourceExplains) {
   const int64_t h = 32, w = 64;
   auto s = plane_scene(h, w);

@@ -144,6 +144,17 @@ TEST(TrainMono, CheckpointResumeIsExactAndEvaluates) {
   const auto resumed = train_mono(part);
   EXPECT_EQ(resumed.steps, 4);
   EXPECT_EQ(loss_column(dir + "/part/log.csv"), loss_column(dir + "/full/log.csv"));
+  {
+    // Bit-exact weights after resume.
+    nets::DepthNet a(full.depth), b(full.depth);
+    NamedModules na{{"depth", a.get()}}, nb{{"depth", b.get()}};
+    load_checkpoint(dir + "/full/last.pt", na, nullptr);
+    load_checkpoint(dir + "/part/last.pt", nb, nullptr);
+    auto pa = a->parameters(), pb = b->parameters();
+    ASSERT_EQ(pa.size(), pb.size());
+    for (size_t i = 0; i < pa.size(); ++i) ASSERT_TRUE(torch::equal(pa[i], pb[i])) << "parameter " << i;
+  }
+  EXPECT_TRUE(std::filesystem::exists(dir + "/part/ckpt_2.pt"));
   // keep_checkpoints = 2: ckpt_2 and ckpt_4 remain.
   EXPECT_TRUE(std::filesystem::exists(dir + "/part/ckpt_4.pt"));
 

@@ -9,6 +9,9 @@
 #include "fusiondepth/data/augment.h"
 #include "fusiondepth/data/options.h"
 #include "fusiondepth/eval/mono_eval.h"
+#include "fusiondepth/eval/mvs_eval.h"
+#include "fusiondepth/losses/mvs_loss.h"
+#include "fusiondepth/train/mvs_trainer.h"
 #include "fusiondepth/eval/options.h"
 #include "fusiondepth/losses/photometric.h"
 #include "fusiondepth/nets/options.h"
@@ -21,6 +24,7 @@ struct ModelConfig {
   nets::DepthNetOptions depth;    // model.depth
   nets::PoseOptions pose;         // model.pose.source
   nets::PoseNetOptions pose_net;  // model.pose.num_layers, model.pose.weights
+  nets::CascadeMvsOptions mvs;    // model.mvs
 };
 
 struct Config {
@@ -28,6 +32,7 @@ struct Config {
   data::AugmentOptions augment;  // data.augment
   ModelConfig model;
   losses::MonoLossOptions loss;  // loss.alpha, loss.smoothness, loss.automask (depth range from model.depth)
+  losses::MvsLossOptions mvs_loss;  // loss.mvs_mode, loss.mvs_stage_weights, loss.mvs_smoothness
   train::TrainOptions train;
   eval::EvalOptions eval;
 
@@ -53,5 +58,7 @@ void save_config(const std::string& path, const Config& config);
 // The option structs of each stage, from the config.
 train::MonoTrainerOptions mono_trainer_options(const Config& config, const std::string& resolved_yaml);
 eval::MonoEvalOptions mono_eval_options(const Config& config, const std::string& checkpoint);
+train::MvsTrainerOptions mvs_trainer_options(const Config& config, const std::string& resolved_yaml);
+eval::MvsEvalOptions mvs_eval_options(const Config& config, const std::string& checkpoint);
 
 }  // namespace fd::config

@@ -7,8 +7,11 @@
 namespace fd::data {
 
 struct DatasetOptions {
-  // Dataset root in the KITTI odometry layout (sequences/SS/..., poses/SS.txt).
+  // Dataset root in the KITTI odometry layout (sequences/SS/..., poses/SS.txt), or the DTU
+  // training layout with format "dtu" (then the sequence ids are scan numbers: "01" = scan1).
   std::string root = "data/synthetic";
+  // "kitti" | "dtu" (DTU: MVS training only; frame_ids.size()-1 source views from pair.txt).
+  std::string format = "kitti";
   // Network input resolution (pixels); images are resized to it and K is scaled with them.
   int height = 192;
   int width = 640;

@@ -6,6 +6,7 @@
 
 #include "fusiondepth/data/options.h"
 #include "fusiondepth/eval/evaluate.h"
+#include "fusiondepth/eval/groups.h"
 #include "fusiondepth/eval/options.h"
 #include "fusiondepth/nets/options.h"
 
@@ -29,6 +30,7 @@ struct MonoEvalResult {
   EvaluationResult errors;
   bool median_scaling = false;
   double seconds_per_frame = 0;
+  GroupErrors groups;  // per label group (synthetic data with label_2), empty otherwise
 };
 
 // Predicts every frame of data.test_sequences at the training resolution, resizes the predicted

@@ -12,6 +12,8 @@ struct EvalOptions {
   double min_depth = 1e-3;
   // Per-image median scaling: "auto" (on for PoseNet poses, off for metric poses), "true", "false".
   std::string median_scaling = "auto";
+  // Multi-view stage: fraction of pixels kept when ranking by the predicted uncertainty.
+  double coverage = 0.5;
 
   void Check() const;
 };

@@ -2,6 +2,7 @@
 #pragma once
 
 #include <string>
+#include <vector>
 
 namespace fd::nets {
 
@@ -52,6 +53,29 @@ struct PoseNetOptions {
   int num_layers = 18;
   // Optional encoder weights (3-channel files are repeated over the 6 input channels / 2).
   std::string weights = "";
+
+  void Check() const;
+};
+
+// The Cascade MVSNet (`model.mvs`): three cost-volume stages at 1/4, 1/2 and full resolution
+// (coarse to fine), entries of num_depths and interval_ratios are per stage in that order.
+struct CascadeMvsOptions {
+  // Depth hypotheses per stage, each at least 2 (exactly 3 stages).
+  std::vector<int> num_depths = {48, 32, 8};
+  // Stage interval = ratio * base interval, base = (depth range) / 192 in the sampled quantity
+  // (metres for "uniform", 1/m for "inverse"). Stage 1 always spans [depth_min, depth_max] with
+  // num_depths[0] samples, so its ratio is only checked (as in CasMVSNet, where 48 * 4 = 192).
+  std::vector<double> interval_ratios = {4, 2, 1};
+  // Hypothesis range of stage 1 (metres), 0 < depth_min < depth_max. Every stage stays inside it.
+  double depth_min = 2.0;
+  double depth_max = 80.0;
+  // "inverse": hypotheses uniform in 1/d (suits outdoor scenes); "uniform": uniform in d
+  // (CasMVSNet on DTU).
+  std::string sampling = "inverse";
+  // Feature pyramid base channels b: features with 4b, 2b, b channels at 1/4, 1/2, 1.
+  int base_channels = 8;
+  // Uncertainty heads f_u: per stage, log-variance from the entropy of the probability volume.
+  bool uncertainty = true;
 
   void Check() const;
 };

@@ -6,6 +6,7 @@
 #include <torch/optim/optimizer.h>
 
 #include <cstdint>
+#include <limits>
 #include <string>
 #include <utility>
 #include <vector>
@@ -17,6 +18,7 @@ struct TrainState {
   int64_t skipped_steps = 0;   // steps skipped for a non-finite loss
   uint64_t augment_rng = 0;    // state of the augmentation RNG
   double last_loss = 0.0;
+  double last_val = std::numeric_limits<double>::quiet_NaN();  // last validation loss
 };
 
 using NamedModules = std::vector<std::pair<std::string, torch::nn::Module*>>;

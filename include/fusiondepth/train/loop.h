@@ -1,0 +1,56 @@
+// The training loop every stage shares: seeded data order, LR schedule, atomic checkpoints with
+// exact resume, log.csv, progress line, validation loss, and the non-finite-step guard. A stage
+// supplies its networks and a step function that turns a batch into a loss.
+#pragma once
+
+#include <torch/types.h>
+
+#include <functional>
+#include <string>
+#include <vector>
+
+#include "fusiondepth/data/augment.h"
+#include "fusiondepth/data/dataset.h"
+#include "fusiondepth/train/checkpoint.h"
+#include "fusiondepth/train/options.h"
+
+namespace fd::train {
+
+struct StepOutput {
+  torch::Tensor loss;                 // scalar to minimise
+  std::vector<double> metrics;        // one value per TrainLoop::metric_names, for log.csv
+};
+
+struct TrainLoop {
+  std::string name = "train";         // progress label, e.g. "train_mono"
+  TrainOptions options;
+  int num_workers = 2;                // loader threads
+  const data::Dataset* train_data = nullptr;
+  const data::Dataset* val_data = nullptr;   // validation loss when options.val_every > 0
+  NamedModules modules;               // checkpointed networks, in train() mode while training
+  std::vector<torch::Tensor> parameters;     // optimised with Adam(0.9, 0.999)
+  data::Rng* rng = nullptr;           // augmentation RNG (checkpointed), may be null
+  torch::Device device = torch::kCPU;
+  std::vector<std::string> metric_names;
+  // step(batch on device, training): the loss of one batch (no backward inside).
+  std::function<StepOutput(const data::Batch&, bool training)> step;
+  std::string config_yaml;            // written to out_dir/config.yaml when not empty
+};
+
+struct TrainResult {
+  int64_t steps = 0;           // optimiser steps done in total (including before a resume)
+  int64_t skipped_steps = 0;   // non-finite steps skipped
+  double final_loss = 0;       // loss of the last good step
+  double images_per_s = 0;     // mean training throughput of this run (samples per second)
+  double seconds = 0;          // wall time of this run
+  std::string checkpoint;      // path of the final checkpoint (last.pt)
+};
+
+// Runs the loop to options.num_steps (or options.epochs epochs), resuming from out_dir/last.pt
+// when options.resume is set and it exists.
+TrainResult run_training(TrainLoop& loop);
+
+// "auto" -> CUDA when available, else CPU; "cpu"; "cuda"; "cuda:N".
+torch::Device resolve_device(const std::string& device);
+
+}  // namespace fd::train

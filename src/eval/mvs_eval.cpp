@@ -1,0 +1,130 @@
+#include "fusiondepth/eval/mvs_eval.h"
+
+#include <torch/torch.h>
+
+#include <algorithm>
+#include <chrono>
+#include <filesystem>
+
+#include "fusiondepth/core/check.h"
+#include "fusiondepth/core/progress.h"
+#include "fusiondepth/data/kitti_odometry.h"
+#include "fusiondepth/data/synthetic.h"
+#include "fusiondepth/io/colormap.h"
+#include "fusiondepth/io/image.h"
+#include "fusiondepth/io/text.h"
+#include "fusiondepth/nets/cas_mvsnet.h"
+#include "fusiondepth/train/checkpoint.h"
+#include "fusiondepth/train/loop.h"
+
+namespace fd::eval {
+
+namespace fs = std::filesystem;
+namespace F = torch::nn::functional;
+
+namespace {
+
+torch::Tensor resize_to(const torch::Tensor& map, int64_t h, int64_t w, bool nearest = false) {  // [1,1,.,.] -> [h,w]
+  auto options = F::InterpolateFuncOptions().size(std::vector<int64_t>{h, w});
+  if (nearest) {
+    options.mode(torch::kNearest);
+  } else {
+    options.mode(torch::kBilinear).align_corners(false);
+  }
+  return F::interpolate(map, options).squeeze(0).squeeze(0);
+}
+
+}  // namespace
+
+MvsEvalResult evaluate_mvs(const MvsEvalOptions& o) {
+  o.data.Check();
+  o.mvs.Check();
+  o.eval.Check();
+  FD_CHECK_ARG(o.coverage > 0 && o.coverage <= 1, "eval.coverage must be in (0,1], got ", o.coverage);
+  const auto device = train::resolve_device(o.device);
+  nets::CascadeMvsNet net(o.mvs);
+  train::NamedModules named{{"mvs", net.get()}};
+  train::load_checkpoint(o.checkpoint, named, nullptr);
+  net->to(device);
+  net->eval();
+  data::KittiReadOptions read;
+  read.load_depth = true;
+  read.require_poses = true;
+  data::KittiOdometry dataset(o.data, o.data.test_sequences, read);
+  DepthErrorOptions metric;
+  metric.min_depth = o.eval.min_depth;
+  metric.max_depth = o.eval.max_depth;
+  metric.median_scaling = o.eval.median_scaling == "true";  // metric poses: off unless asked
+  if (!o.out_dir.empty()) io::create_directories(o.out_dir);
+  MvsEvalResult result;
+  result.coverage = o.coverage;
+  ErrorAccumulator all, confident;
+  GroupAccumulator groups;
+  core::ProgressOptions po;
+  po.unit = "frames";
+  core::Progress progress("evaluate mvs", static_cast<int64_t>(dataset.size()), po);
+  const size_t stride = std::max<size_t>(1, dataset.size() / static_cast<size_t>(std::max(1, o.previews)));
+  double seconds = 0;
+  for (size_t i = 0; i < dataset.size(); ++i) {
+    progress.step();
+    auto batch = data::collate({dataset.get(i)}).to(device);
+    const auto gt = batch.depth[0][0].cpu();
+    if (!((gt > metric.min_depth) & (gt < metric.max_depth)).any().item<bool>()) {
+      ++result.all.skipped_no_gt;
+      continue;
+    }
+    std::vector<torch::Tensor> sources, poses;
+    for (int f : batch.frame_ids) {
+      if (f == 0) continue;
+      sources.push_back(batch.image(f));
+      poses.push_back(batch.src_from_tgt(f));
+    }
+    const auto t0 = std::chrono::steady_clock::now();
+    nets::MvsOutput out;
+    {
+      torch::NoGradGuard no_grad;
+      out = net->forward(batch.image(0), sources, batch.K, poses);
+    }
+    seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    const auto& last = out.stages.back();
+    // Inverse depth is resized to the GT size, as for the monocular model.
+    auto inv = resize_to(1.0 / last.depth.cpu().clamp_min(1e-3), gt.size(0), gt.size(1));
+    auto pred = 1.0 / inv.clamp_min(1e-6);
+    const std::string name = batch.sequences[0] + "_" + data::frame_name(batch.frames[0]);
+    FrameErrors frame{name, compute_depth_errors(pred, gt, metric)};
+    all.add(frame.errors);
+    result.all.frames.push_back(frame);
+    // The most confident `coverage` of the valid pixels by predicted variance.
+    auto valid = (gt > metric.min_depth) & (gt < metric.max_depth);
+    torch::Tensor uncertainty = last.log_var.defined() ? last.log_var : -last.confidence;
+    auto u = resize_to(uncertainty.cpu(), gt.size(0), gt.size(1), /*nearest=*/true);
+    auto uv = u.masked_select(valid);
+    const int64_t keep = std::max<int64_t>(1, static_cast<int64_t>(o.coverage * static_cast<double>(uv.size(0))));
+    const double threshold = std::get<0>(uv.sort()).index({keep - 1}).item<double>();
+    auto keep_gt = torch::where(valid & (u <= threshold), gt, torch::zeros_like(gt));
+    confident.add(compute_depth_errors(pred, keep_gt, metric));
+    const auto label_path = (fs::path(data::sequence_dir(o.data.root, batch.sequences[0])) / "label_2" /
+                             (data::frame_name(batch.frames[0]) + ".png")).string();
+    if (fs::exists(label_path)) groups.add(pred, gt, io::read_gray_u8(label_path), metric);
+    if (!o.out_dir.empty() && o.previews > 0 && i % stride == 0) {
+      const double scale = io::inverse_depth_scale(gt);
+      auto rgb = F::interpolate(batch.image(0).cpu(), F::InterpolateFuncOptions()
+                                                          .size(std::vector<int64_t>{gt.size(0), gt.size(1)})
+                                                          .mode(torch::kBilinear)
+                                                          .align_corners(false))[0];
+      auto unc = io::apply_colormap(u, u.min().item<double>(), u.max().item<double>(), io::Colormap::kViridis);
+      auto panel = torch::cat({rgb, io::colorize_depth(gt, scale), io::colorize_depth(pred, scale), unc}, 1);
+      io::write_rgb((fs::path(o.out_dir) / "previews" / (name + ".png")).string(), panel);
+    }
+  }
+  progress.finish();
+  FD_CHECK(all.count() > 0, "no test frame with valid ground truth in sequences of ", o.data.root);
+  result.all.mean = all.mean();
+  result.confident = confident.mean();
+  result.groups = groups.mean();
+  result.seconds_per_frame = seconds / static_cast<double>(all.count());
+  if (!o.out_dir.empty()) write_frame_csv((fs::path(o.out_dir) / "frames.csv").string(), result.all.frames);
+  return result;
+}
+
+}  // namespace fd::eval

@@ -1,0 +1,260 @@
+#include "fusiondepth/train/loop.h"
+
+#include <torch/torch.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+
+#include "fusiondepth/core/check.h"
+#include "fusiondepth/core/progress.h"
+#include "fusiondepth/data/loader.h"
+#include "fusiondepth/io/text.h"
+
+namespace fd::train {
+
+namespace fs = std::filesystem;
+
+torch::Device resolve_device(const std::string& device) {
+  if (device == "auto") return torch::cuda::is_available() ? torch::Device(torch::kCUDA) : torch::Device(torch::kCPU);
+  if (device == "cpu") return torch::Device(torch::kCPU);
+  FD_CHECK_ARG(torch::cuda::is_available(), "train.device is '", device,
+               "' but this LibTorch build has no CUDA device available");
+  return torch::Device(device);
+}
+
+namespace {
+
+// log.csv with a header; on resume, rows after the checkpoint's step are dropped.
+class CsvLog {
+ public:
+  CsvLog(const std::string& path, const std::string& header, int64_t keep_up_to_step) : path_(path) {
+    std::string content = header + "\n";
+    if (keep_up_to_step >= 0 && fs::exists(path)) {
+      const auto lines = io::read_lines(path);
+      for (size_t i = 1; i < lines.size(); ++i) {
+        const auto comma = lines[i].find(',');
+        if (comma == std::string::npos || comma == 0) continue;
+        const std::string step = lines[i].substr(0, comma);
+        if (step.find_first_not_of("0123456789") != std::string::npos) continue;  // torn line
+        if (std::stoll(step) <= keep_up_to_step) content += lines[i] + "\n";
+      }
+    }
+    io::write_file_atomic(path, content);
+    out_.open(path, std::ios::app);
+    FD_CHECK_FILE(out_.good(), "cannot append to ", path);
+  }
+  void row(const std::string& line) {
+    out_ << line << '\n';
+    out_.flush();
+    FD_CHECK_FILE(out_.good(), "cannot write ", path_, " (disk full?)");
+  }
+
+ private:
+  std::string path_;
+  std::ofstream out_;
+};
+
+void set_lr(torch::optim::Optimizer& optimizer, double lr) {
+  for (auto& group : optimizer.param_groups()) {
+    static_cast<torch::optim::AdamOptions&>(group.options()).lr(lr);
+  }
+}
+
+// Keeps the newest `keep` ckpt_STEP.pt files in dir.
+void prune_checkpoints(const fs::path& dir, int keep) {
+  std::vector<std::pair<int64_t, fs::path>> found;
+  for (const auto& e : fs::directory_iterator(dir)) {
+    const auto name = e.path().filename().string();
+    if (name.rfind("ckpt_", 0) != 0 || e.path().extension() != ".pt") continue;
+    const std::string digits = name.substr(5, name.size() - 8);
+    if (digits.empty() || digits.find_first_not_of("0123456789") != std::string::npos) continue;
+    found.emplace_back(std::stoll(digits), e.path());
+  }
+  std::sort(found.begin(), found.end());
+  for (size_t i = 0; i + static_cast<size_t>(keep) < found.size(); ++i) fs::remove(found[i].second);
+}
+
+void set_mode(const NamedModules& modules, bool training) {
+  for (const auto& m : modules) m.second->train(training);
+}
+
+std::string format_double(double v) {
+  char buffer[32];
+  std::snprintf(buffer, sizeof(buffer), "%.6g", v);
+  return buffer;
+}
+
+}  // namespace
+
+TrainResult run_training(TrainLoop& loop) {
+  const auto& o = loop.options;
+  o.Check();
+  FD_CHECK_ARG(loop.train_data != nullptr && loop.step, loop.name, ": no training data or step function");
+  const fs::path out_dir(o.out_dir);
+  io::create_directories(out_dir.string());
+  if (!loop.config_yaml.empty()) io::write_file_atomic((out_dir / "config.yaml").string(), loop.config_yaml);
+
+  data::LoaderOptions lo;
+  lo.batch_size = o.batch_size;
+  lo.seed = o.seed;
+  lo.num_workers = loop.num_workers;
+  data::DataLoader loader(*loop.train_data, lo);
+  const int64_t per_epoch = loader.batches_per_epoch();
+  FD_CHECK_ARG(per_epoch > 0, loop.name, ": the training set (", loop.train_data->size(),
+               " samples) is smaller than one batch of train.batch_size=", o.batch_size);
+  const int64_t total = o.num_steps > 0 ? o.num_steps : per_epoch * o.epochs;
+  const auto decay_step = static_cast<int64_t>(std::llround(o.lr_decay_at * static_cast<double>(total)));
+  std::unique_ptr<data::DataLoader> val_loader;
+  if (o.val_every > 0) {
+    FD_CHECK_ARG(loop.val_data != nullptr, loop.name, ": train.val_every > 0 needs validation data");
+    data::LoaderOptions vo = lo;
+    vo.shuffle = false;
+    vo.num_workers = 0;
+    vo.drop_last = false;
+    val_loader = std::make_unique<data::DataLoader>(*loop.val_data, vo);
+    FD_CHECK_ARG(val_loader->batches_per_epoch() > 0, loop.name, ": the validation set is empty");
+  }
+
+  torch::optim::Adam optimizer(loop.parameters, torch::optim::AdamOptions(o.lr).betas({0.9, 0.999}));
+  TrainState state;
+  if (loop.rng) state.augment_rng = loop.rng->state();
+  const std::string last = (out_dir / "last.pt").string();
+  const bool resuming = o.resume && fs::exists(last);
+  if (!resuming) {
+    // A fresh run: checkpoints of an earlier run in out_dir would mix with this run's.
+    for (const auto& e : fs::directory_iterator(out_dir)) {
+      const auto name = e.path().filename().string();
+      if ((name.rfind("ckpt_", 0) == 0 && e.path().extension() == ".pt") || name == "last.pt") fs::remove(e.path());
+    }
+  }
+  if (resuming) {
+    state = load_checkpoint(last, loop.modules, &optimizer);
+    if (loop.rng) loop.rng->set_state(state.augment_rng);
+    std::fprintf(stderr, "%s: resumed from %s at step %lld\n", loop.name.c_str(), last.c_str(),
+                 static_cast<long long>(state.step));
+  }
+  std::string header = "step,epoch,loss";
+  for (const auto& m : loop.metric_names) header += "," + m;
+  header += ",lr,images_per_s,val_loss,skipped";
+  CsvLog log((out_dir / "log.csv").string(), header, resuming ? state.step : -1);
+
+  auto checkpoint = [&]() {
+    const auto path = (out_dir / ("ckpt_" + std::to_string(state.step) + ".pt")).string();
+    if (loop.rng) state.augment_rng = loop.rng->state();
+    save_checkpoint(path, loop.modules, &optimizer, state);
+    // last.pt: an atomic hard link to the newest checkpoint (no second copy of the weights).
+    const auto tmp = (out_dir / "last.pt.tmp").string();
+    fs::remove(tmp);
+    fs::create_hard_link(path, tmp);
+    fs::rename(tmp, last);
+    prune_checkpoints(out_dir, o.keep_checkpoints);
+  };
+
+  core::ProgressOptions po;
+  po.unit = "steps";
+  core::Progress progress(loop.name, total - state.step, po);  // the steps of this run
+  TrainResult result;
+  const auto run_start = std::chrono::steady_clock::now();
+  int64_t samples = 0, bad_in_row = 0, current_epoch = -1;
+  double last_val = resuming ? state.last_val : NAN;
+  set_mode(loop.modules, true);
+  // Buffers (BatchNorm running statistics) are restored when a step is skipped: the forward pass
+  // of a non-finite batch has already updated them.
+  std::vector<torch::Tensor> buffers;
+  for (const auto& m : loop.modules) {
+    for (auto& b : m.second->buffers()) buffers.push_back(b);
+  }
+  std::vector<torch::Tensor> saved_buffers(buffers.size());
+  while (state.step < total) {
+    const int64_t epoch = state.step / per_epoch;
+    if (epoch != current_epoch) {
+      loader.start_epoch(epoch, state.step % per_epoch);
+      current_epoch = epoch;
+    }
+    const auto t0 = std::chrono::steady_clock::now();
+    auto batch = loader.next();
+    FD_CHECK(batch.has_value(), "loader ran out of batches at step ", state.step);
+    const double lr = state.step >= decay_step ? o.lr * o.lr_decay_factor : o.lr;
+    set_lr(optimizer, lr);
+    optimizer.zero_grad();
+    {
+      torch::NoGradGuard no_grad;
+      for (size_t i = 0; i < buffers.size(); ++i) saved_buffers[i] = buffers[i].clone();
+    }
+    auto out = loop.step(batch->to(loop.device), true);
+    const double value = out.loss.item<double>();
+    bool good = std::isfinite(value);
+    if (good) {
+      out.loss.backward();
+      double norm2 = 0;
+      for (const auto& p : loop.parameters) {
+        if (p.grad().defined()) norm2 += p.grad().pow(2).sum().item<double>();
+      }
+      good = std::isfinite(norm2);
+    }
+    if (good) {
+      optimizer.step();
+      bad_in_row = 0;
+      state.last_loss = value;
+    } else {
+      ++state.skipped_steps;
+      ++bad_in_row;
+      optimizer.zero_grad();
+      {
+        torch::NoGradGuard no_grad;
+        for (size_t i = 0; i < buffers.size(); ++i) buffers[i].copy_(saved_buffers[i]);
+      }
+      std::fprintf(stderr, "\n%s: step %lld: non-finite loss or gradient (loss %g), step skipped\n",
+                   loop.name.c_str(), static_cast<long long>(state.step), value);
+      FD_CHECK(bad_in_row < o.max_bad_steps, bad_in_row,
+               " consecutive steps with a non-finite loss or gradient at step ", state.step,
+               "; stopping. The last good checkpoint is ", last);
+    }
+    ++state.step;
+    const double dt = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    const double ips = static_cast<double>(batch->size()) / dt;
+    samples += batch->size();
+    if (val_loader && state.step % o.val_every == 0) {
+      torch::NoGradGuard no_grad;
+      set_mode(loop.modules, false);
+      val_loader->start_epoch(0);
+      double sum = 0;
+      int n = 0;
+      while (n < o.val_batches) {
+        auto vb = val_loader->next();
+        if (!vb) break;
+        sum += loop.step(vb->to(loop.device), false).loss.item<double>();
+        ++n;
+      }
+      last_val = n > 0 ? sum / n : NAN;
+      state.last_val = last_val;
+      set_mode(loop.modules, true);
+    }
+    std::string row = std::to_string(state.step) + "," + std::to_string(epoch) + "," + format_double(value);
+    for (size_t i = 0; i < loop.metric_names.size(); ++i) {
+      row += "," + format_double(i < out.metrics.size() ? out.metrics[i] : NAN);
+    }
+    row += "," + format_double(lr) + "," + format_double(ips) + "," + format_double(last_val) + "," +
+           std::to_string(state.skipped_steps);
+    log.row(row);
+    char extra[96];
+    std::snprintf(extra, sizeof(extra), "loss %.4f lr %.1e %.2f img/s", value, lr, ips);
+    progress.step(1, extra);
+    if ((o.checkpoint_every > 0 && state.step % o.checkpoint_every == 0) || state.step == total) checkpoint();
+  }
+  progress.finish();
+  if (!fs::exists(last)) checkpoint();
+  result.steps = state.step;
+  result.skipped_steps = state.skipped_steps;
+  result.final_loss = state.last_loss;
+  result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - run_start).count();
+  result.images_per_s = result.seconds > 0 ? static_cast<double>(samples) / result.seconds : 0;
+  result.checkpoint = last;
+  return result;
+}
+
+}  // namespace fd::train

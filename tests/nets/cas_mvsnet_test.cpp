@@ -1,0 +1,389 @@
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+#include <cmath>
+#include <cstdint>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "fusiondepth/geometry/camera.h"
+#include "fusiondepth/geometry/projection.h"
+#include "fusiondepth/geometry/se3.h"
+#include "fusiondepth/nets/cas_mvsnet.h"
+#include "fusiondepth/nets/options.h"
+#include "test_utils.h"
+
+namespace fd::nets {
+namespace {
+
+using fd::testing::error_of;
+using torch::indexing::Slice;
+
+bool contains(const std::string& text, const std::string& part) {
+  return text.find(part) != std::string::npos;
+}
+
+std::vector<int64_t> dims(const torch::Tensor& t) { return t.sizes().vec(); }
+
+double max_abs(const torch::Tensor& t) { return t.abs().max().item<double>(); }
+
+torch::Tensor batch_K(double fx, double fy, double cx, double cy) {
+  return geometry::make_intrinsics(fx, fy, cx, cy).unsqueeze(0);
+}
+
+torch::Tensor row3(double x, double y, double z) {
+  return torch::tensor({x, y, z}, torch::kFloat64).to(torch::kFloat32).view({1, 3});
+}
+
+// [1,D,h,w] planes at the given depths.
+torch::Tensor planes(const std::vector<double>& depths, int64_t h, int64_t w) {
+  auto out = torch::empty({1, static_cast<int64_t>(depths.size()), h, w});
+  for (size_t j = 0; j < depths.size(); ++j) {
+    out.select(1, static_cast<int64_t>(j)).fill_(depths[j]);
+  }
+  return out;
+}
+
+CascadeMvsOptions tiny_options() {
+  CascadeMvsOptions o;
+  o.num_depths = {8, 4, 2};
+  o.interval_ratios = {4, 2, 1};
+  o.depth_min = 2.0;
+  o.depth_max = 80.0;
+  return o;
+}
+
+// Hypotheses along D (at one pixel) as doubles.
+std::vector<double> along_d(const torch::Tensor& hyp, int64_t v, int64_t u) {
+  auto col = hyp.index({0, Slice(), v, u}).to(torch::kFloat64).contiguous();
+  return std::vector<double>(col.data_ptr<double>(), col.data_ptr<double>() + col.numel());
+}
+
+// ---------------------------------------------------------------------------------------------
+// homography_warp
+
+TEST(CascadeMvsWarp, FrontoParallelPlaneShiftsByFocalTimesBaselineOverDepth) {
+  const int64_t c = 3, h = 8, w = 16;
+  auto src = torch::rand({1, c, h, w});
+  auto K = batch_K(8.0, 8.0, 7.5, 3.5);
+  // The source camera sits at x = -1 in the reference frame: a reference point X appears at
+  // X + (1,0,0) there, i.e. at u + fx * 1 / Z: shifts of 4, 2 and 1 pixels at Z = 2, 4, 8.
+  auto src_from_ref = geometry::translation_pose(row3(1.0, 0.0, 0.0));
+  const std::vector<double> depths = {2.0, 4.0, 8.0};
+  auto warped = homography_warp(src, K, K, src_from_ref, planes(depths, h, w));
+  ASSERT_EQ(dims(warped), (std::vector<int64_t>{1, c, 3, h, w}));
+  for (size_t j = 0; j < depths.size(); ++j) {
+    const auto shift = static_cast<int64_t>(std::lround(8.0 * 1.0 / depths[j]));
+    auto plane = warped.select(2, static_cast<int64_t>(j));  // [1,C,h,w]
+    EXPECT_LT(max_abs(plane.slice(3, 0, w - shift) - src.slice(3, shift, w)), 1e-4)
+        << "plane " << j << " (shift " << shift << ")";
+    // Beyond the source's right border: zero padding.
+    EXPECT_LT(max_abs(plane.slice(3, w - shift, w)), 1e-4) << "plane " << j;
+  }
+}
+
+TEST(CascadeMvsWarp, IdentityPoseReturnsTheFeatureAtAnyDepth) {
+  const int64_t h = 8, w = 16;
+  auto src = torch::rand({2, 4, h, w});
+  auto K = batch_K(10.0, 12.0, 7.0, 4.0).expand({2, 4, 4}).contiguous();
+  auto identity = torch::eye(4).unsqueeze(0).expand({2, 4, 4}).contiguous();
+  auto hyp = torch::rand({2, 5, h, w}) * 9.0 + 1.0;
+  auto warped = homography_warp(src, K, K, identity, hyp);
+  ASSERT_EQ(dims(warped), (std::vector<int64_t>{2, 4, 5, h, w}));
+  for (int64_t j = 0; j < 5; ++j) {
+    EXPECT_LT(max_abs(warped.select(2, j) - src), 1e-5) << "plane " << j;
+  }
+}
+
+// Against the per-pixel depth warp of projection.h (zeros padding), one plane at a time, with a
+// rotation, a translation and different intrinsics for the two cameras.
+TEST(CascadeMvsWarp, MatchesDepthWarpForEachHypothesis) {
+  const int64_t h = 8, w = 16;
+  auto src = torch::rand({1, 3, h, w});
+  auto K_ref = batch_K(10.0, 11.0, 7.5, 3.5);
+  auto K_src = batch_K(9.0, 10.0, 8.0, 4.0);
+  auto pose = geometry::pose_from_axis_angle(row3(0.02, -0.03, 0.01), row3(0.3, -0.1, 0.05));
+  auto hyp = torch::rand({1, 3, h, w}) * 4.0 + 2.0;
+  auto warped = homography_warp(src, K_src, K_ref, pose, hyp);
+  auto inv_K_ref = torch::linalg::inv(K_ref.to(torch::kFloat64)).to(torch::kFloat32);
+  for (int64_t j = 0; j < 3; ++j) {
+    auto depth = hyp.slice(1, j, j + 1).contiguous();
+    auto expected = geometry::warp_to_target(src, depth, inv_K_ref, K_src, pose, "zeros").image;
+    EXPECT_LT(max_abs(warped.select(2, j) - expected), 1e-4) << "plane " << j;
+  }
+}
+
+// ---------------------------------------------------------------------------------------------
+// regress_depth, probability_entropy
+
+TEST(CascadeMvsRegress, OneHotSelectsTheHypothesisUniformGivesTheMean) {
+  auto hyp = torch::rand({2, 5, 3, 4}) * 10.0 + 1.0;
+  auto index = torch::randint(0, 5, {2, 1, 3, 4}, torch::kLong);
+  auto one_hot = torch::zeros({2, 5, 3, 4}).scatter_(1, index, 1.0);
+  auto depth = regress_depth(one_hot, hyp);
+  ASSERT_EQ(dims(depth), (std::vector<int64_t>{2, 1, 3, 4}));
+  EXPECT_TRUE(torch::equal(depth, hyp.gather(1, index)));
+  auto uniform = torch::full({2, 5, 3, 4}, 0.2);
+  EXPECT_LT(max_abs(regress_depth(uniform, hyp) - hyp.mean(1, /*keepdim=*/true)), 1e-4);
+}
+
+TEST(CascadeMvsEntropy, UniformOneHotAndHandComputedCases) {
+  const int64_t d = 6;
+  auto uniform = torch::full({1, d, 2, 3}, 1.0 / d);
+  auto e = probability_entropy(uniform);
+  ASSERT_EQ(dims(e), (std::vector<int64_t>{1, 1, 2, 3}));
+  EXPECT_LT(max_abs(e - std::log(static_cast<double>(d))), 1e-5);
+
+  auto index = torch::randint(0, d, {1, 1, 2, 3}, torch::kLong);
+  auto one_hot = torch::zeros({1, d, 2, 3}).scatter_(1, index, 1.0).requires_grad_(true);
+  auto e0 = probability_entropy(one_hot);
+  EXPECT_FALSE(torch::isnan(e0).any().item<bool>());
+  EXPECT_LT(max_abs(e0), 1e-7);
+  e0.sum().backward();
+  EXPECT_TRUE(torch::isfinite(one_hot.grad()).all().item<bool>());
+
+  auto p = torch::tensor({0.5, 0.25, 0.25}, torch::kFloat64).view({1, 3, 1, 1});
+  // 0.5 ln 2 + 2 * 0.25 ln 4 = 1.5 ln 2
+  EXPECT_NEAR(probability_entropy(p).item<double>(), 1.5 * std::log(2.0), 1e-12);
+}
+
+// ---------------------------------------------------------------------------------------------
+// Depth hypotheses
+
+TEST(CascadeMvsHypotheses, InitialSpansTheRangeUniformlyInTheSampledQuantity) {
+  auto inv = depth_hypotheses_initial(2, 5, 3, 4, 2.0, 80.0, "inverse", torch::kFloat32);
+  ASSERT_EQ(dims(inv), (std::vector<int64_t>{2, 5, 3, 4}));
+  EXPECT_EQ(inv.scalar_type(), torch::kFloat32);
+  EXPECT_EQ(max_abs(inv - inv.index({Slice(0, 1), Slice(), Slice(0, 1), Slice(0, 1)})), 0.0)
+      << "the same at every pixel";
+  auto v = along_d(inv, 2, 3);
+  EXPECT_NEAR(v.front(), 2.0, 1e-5);
+  EXPECT_NEAR(v.back(), 80.0, 1e-4);
+  const double inv_step = (1.0 / 80.0 - 1.0 / 2.0) / 4.0;
+  for (size_t j = 1; j < v.size(); ++j) {
+    EXPECT_NEAR(1.0 / v[j] - 1.0 / v[j - 1], inv_step, 1e-6) << j;
+  }
+
+  auto uni = depth_hypotheses_initial(1, 5, 2, 2, 2.0, 80.0, "uniform", torch::kFloat32);
+  auto u = along_d(uni, 1, 0);
+  EXPECT_NEAR(u.front(), 2.0, 1e-5);
+  EXPECT_NEAR(u.back(), 80.0, 1e-4);
+  for (size_t j = 1; j < u.size(); ++j) EXPECT_NEAR(u[j] - u[j - 1], 19.5, 1e-4) << j;
+
+  EXPECT_TRUE(contains(error_of([] {
+                         depth_hypotheses_initial(1, 5, 2, 2, 2.0, 80.0, "log", torch::kFloat32);
+                       }),
+                       "sampling"));
+}
+
+TEST(CascadeMvsHypotheses, AroundIsCentredOnThePreviousDepth) {
+  auto prev = torch::full({1, 1, 2, 3}, 30.0);
+  // Even D, uniform: prev lies halfway between the two middle hypotheses.
+  auto even = depth_hypotheses_around(prev, 4, 0.5, 2.0, 80.0, "uniform");
+  ASSERT_EQ(dims(even), (std::vector<int64_t>{1, 4, 2, 3}));
+  const std::vector<double> expected = {29.25, 29.75, 30.25, 30.75};
+  const auto e = along_d(even, 1, 2);
+  for (size_t j = 0; j < 4; ++j) EXPECT_NEAR(e[j], expected[j], 1e-5) << j;
+  // Odd D: the middle hypothesis is prev.
+  const auto odd = along_d(depth_hypotheses_around(prev, 5, 0.5, 2.0, 80.0, "uniform"), 0, 0);
+  EXPECT_NEAR(odd[2], 30.0, 1e-5);
+  EXPECT_NEAR(odd[3] - odd[2], 0.5, 1e-5);
+  // Inverse: steps of the interval in 1/d around 1/prev, depth increasing.
+  const auto inv = along_d(depth_hypotheses_around(prev, 4, 0.002, 2.0, 80.0, "inverse"), 0, 1);
+  for (size_t j = 0; j < 4; ++j) {
+    EXPECT_NEAR(1.0 / inv[j], 1.0 / 30.0 + (1.5 - static_cast<double>(j)) * 0.002, 1e-6) << j;
+  }
+  // A different centre per pixel (mean over D = prev for uniform sampling).
+  auto prevs = torch::rand({2, 1, 3, 4}) * 40.0 + 10.0;
+  auto hyp = depth_hypotheses_around(prevs, 6, 1.0, 2.0, 80.0, "uniform");
+  EXPECT_LT(max_abs(hyp.mean(1, /*keepdim=*/true) - prevs), 1e-4);
+}
+
+TEST(CascadeMvsHypotheses, AroundShiftsTheWindowInsideTheRange) {
+  const double dmin = 2.0, dmax = 80.0;
+  for (const std::string sampling : {"uniform", "inverse"}) {
+    const double interval = sampling == "uniform" ? 2.0 : 0.01;
+    auto prev = torch::tensor({2.0, 2.1, 40.0, 79.9, 80.0}, torch::kFloat64)
+                    .to(torch::kFloat32)
+                    .view({1, 1, 1, 5});
+    auto hyp = depth_hypotheses_around(prev, 8, interval, dmin, dmax, sampling);
+    ASSERT_EQ(dims(hyp), (std::vector<int64_t>{1, 8, 1, 5}));
+    EXPECT_GE(hyp.min().item<double>(), dmin) << sampling;
+    EXPECT_LE(hyp.max().item<double>(), dmax) << sampling;
+    auto steps = hyp.slice(1, 1, 8) - hyp.slice(1, 0, 7);
+    EXPECT_GT(steps.min().item<double>(), 1e-4) << sampling << ": 8 distinct increasing values";
+    // At the ends the window starts (ends) at the range's bound.
+    EXPECT_NEAR(along_d(hyp, 0, 0).front(), dmin, 1e-4) << sampling;
+    EXPECT_NEAR(along_d(hyp, 0, 4).back(), dmax, 1e-3) << sampling;
+    // Inside the range it keeps its full width: (D-1) intervals.
+    const auto mid = along_d(hyp, 0, 2);
+    const double width = sampling == "uniform" ? mid.back() - mid.front()
+                                               : 1.0 / mid.front() - 1.0 / mid.back();
+    EXPECT_NEAR(width, 7 * interval, 1e-4) << sampling;
+  }
+  // A window longer than the range is shrunk to the range.
+  auto wide = depth_hypotheses_around(torch::full({1, 1, 1, 1}, 40.0), 8, 20.0, dmin, dmax,
+                                      "uniform");
+  const auto v = along_d(wide, 0, 0);
+  EXPECT_NEAR(v.front(), dmin, 1e-4);
+  EXPECT_NEAR(v.back(), dmax, 1e-4);
+}
+
+// ---------------------------------------------------------------------------------------------
+// The network
+
+void expect_valid_output(const MvsOutput& out, const CascadeMvsOptions& o, int64_t b, int64_t H,
+                         int64_t W) {
+  ASSERT_EQ(out.stages.size(), 3u);
+  for (size_t k = 0; k < 3; ++k) {
+    const auto& st = out.stages[k];
+    const int64_t scale = int64_t{4} >> k;  // 4, 2, 1
+    const int64_t h = H / scale, w = W / scale, d = o.num_depths[k];
+    const std::vector<int64_t> map = {b, 1, h, w}, volume = {b, d, h, w};
+    EXPECT_EQ(dims(st.depth), map) << "stage " << k;
+    EXPECT_EQ(dims(st.entropy), map) << "stage " << k;
+    EXPECT_EQ(dims(st.confidence), map) << "stage " << k;
+    EXPECT_EQ(dims(st.probability), volume) << "stage " << k;
+    EXPECT_EQ(dims(st.hypotheses), volume) << "stage " << k;
+    ASSERT_TRUE(st.log_var.defined()) << "stage " << k;
+    EXPECT_EQ(dims(st.log_var), map) << "stage " << k;
+    EXPECT_TRUE(torch::isfinite(st.log_var).all().item<bool>()) << "stage " << k;
+    EXPECT_GE(st.depth.min().item<double>(), o.depth_min - 1e-3) << "stage " << k;
+    EXPECT_LE(st.depth.max().item<double>(), o.depth_max + 1e-3) << "stage " << k;
+    EXPECT_LT(max_abs(st.probability.sum(1) - 1.0), 1e-5) << "stage " << k;
+    EXPECT_GE(st.hypotheses.min().item<double>(), o.depth_min) << "stage " << k;
+    EXPECT_LE(st.hypotheses.max().item<double>(), o.depth_max) << "stage " << k;
+    auto steps = st.hypotheses.slice(1, 1, d) - st.hypotheses.slice(1, 0, d - 1);
+    EXPECT_GT(steps.min().item<double>(), 0.0) << "stage " << k;
+    EXPECT_GE(st.entropy.min().item<double>(), -1e-6) << "stage " << k;
+    EXPECT_LE(st.entropy.max().item<double>(), std::log(static_cast<double>(d)) + 1e-4)
+        << "stage " << k;
+    EXPECT_GE(st.confidence.min().item<double>(), 0.0) << "stage " << k;
+    EXPECT_LE(st.confidence.max().item<double>(), 1.0 + 1e-5) << "stage " << k;
+  }
+}
+
+TEST(CascadeMvsNet, ForwardShapesWithOneAndTwoSources) {
+  const auto o = tiny_options();
+  CascadeMvsNet net(o);
+  const int64_t b = 1, H = 32, W = 64;
+  auto K = batch_K(40.0, 40.0, 31.5, 15.5);
+  auto ref = torch::rand({b, 3, H, W});
+  const std::vector<torch::Tensor> srcs = {torch::rand({b, 3, H, W}), torch::rand({b, 3, H, W})};
+  const std::vector<torch::Tensor> poses = {geometry::translation_pose(row3(0.3, 0.0, 0.0)),
+                                            geometry::translation_pose(row3(-0.3, 0.0, 0.1))};
+  torch::NoGradGuard no_grad;
+  {
+    SCOPED_TRACE("S = 1, training mode");
+    net->train();
+    expect_valid_output(net->forward(ref, {srcs[0]}, K, {poses[0]}), o, b, H, W);
+  }
+  {
+    SCOPED_TRACE("S = 2, eval mode");
+    net->eval();
+    expect_valid_output(net->forward(ref, srcs, K, poses), o, b, H, W);
+  }
+}
+
+TEST(CascadeMvsNet, GradientsReachThePyramidTheRegulariserAndTheHead) {
+  CascadeMvsNet net(tiny_options());
+  net->train();
+  const int64_t H = 32, W = 64;
+  auto K = batch_K(40.0, 40.0, 31.5, 15.5);
+  auto out = net->forward(torch::rand({1, 3, H, W}), {torch::rand({1, 3, H, W})}, K,
+                          {geometry::translation_pose(row3(0.3, 0.0, 0.0))});
+  const auto& last = out.stages.back();
+  (last.depth.mean() + last.log_var.mean()).backward();
+  bool feature = false, cost_reg = false, head = false;
+  for (const auto& item : net->named_parameters()) {
+    const auto& grad = item.value().grad();
+    if (!grad.defined()) continue;
+    ASSERT_TRUE(torch::isfinite(grad).all().item<bool>()) << item.key();
+    const bool nonzero = grad.abs().sum().item<double>() > 0;
+    const auto& key = item.key();
+    if (key.rfind("feature.", 0) == 0) feature = feature || nonzero;
+    if (key.rfind("cost_reg_2.", 0) == 0) cost_reg = cost_reg || nonzero;
+    if (key.rfind("uncertainty_2.", 0) == 0) head = head || nonzero;
+  }
+  EXPECT_TRUE(feature);
+  EXPECT_TRUE(cost_reg);
+  EXPECT_TRUE(head);
+}
+
+TEST(CascadeMvsNet, WithoutUncertaintyAndBadInputs) {
+  auto o = tiny_options();
+  o.uncertainty = false;
+  CascadeMvsNet net(o);
+  for (const auto& item : net->named_parameters()) {
+    EXPECT_FALSE(contains(item.key(), "uncertainty")) << item.key();
+  }
+  auto K = batch_K(40.0, 40.0, 31.5, 15.5);
+  auto pose = geometry::translation_pose(row3(0.3, 0.0, 0.0));
+  torch::NoGradGuard no_grad;
+  net->eval();
+  const auto out =
+      net->forward(torch::rand({1, 3, 32, 32}), {torch::rand({1, 3, 32, 32})}, K, {pose});
+  ASSERT_EQ(out.stages.size(), 3u);
+  for (const auto& st : out.stages) EXPECT_FALSE(st.log_var.defined());
+
+  EXPECT_TRUE(contains(error_of([&] {
+                         net->forward(torch::rand({1, 3, 30, 32}), {torch::rand({1, 3, 30, 32})},
+                                      K, {pose});
+                       }),
+                       "multiples of 4"));
+  EXPECT_TRUE(contains(error_of([&] { net->forward(torch::rand({1, 3, 32, 32}), {}, K, {}); }),
+                       "at least one source"));
+  EXPECT_TRUE(contains(error_of([&] {
+                         net->forward(torch::rand({1, 3, 32, 32}), {torch::rand({1, 3, 32, 32})},
+                                      K, {});
+                       }),
+                       "poses"));
+}
+
+// ---------------------------------------------------------------------------------------------
+// Options
+
+TEST(CascadeMvsOptions, CheckRejectsBadValuesNamingTheKey) {
+  EXPECT_NO_THROW(CascadeMvsOptions().Check());
+  EXPECT_NO_THROW(tiny_options().Check());
+  const auto expect_rejected = [](const CascadeMvsOptions& o, const std::string& key) {
+    EXPECT_THROW(o.Check(), std::invalid_argument) << key;
+    const auto message = error_of([&] { o.Check(); });
+    EXPECT_TRUE(contains(message, "model.mvs." + key)) << message;
+  };
+  CascadeMvsOptions o;
+  o.interval_ratios = {4, 2};
+  expect_rejected(o, "interval_ratios");
+  o = CascadeMvsOptions();
+  o.num_depths = {48, 32};
+  o.interval_ratios = {4, 2};
+  expect_rejected(o, "num_depths");
+  o = CascadeMvsOptions();
+  o.num_depths = {48, 1, 8};
+  expect_rejected(o, "num_depths");
+  o = CascadeMvsOptions();
+  o.interval_ratios = {4, 0, 1};
+  expect_rejected(o, "interval_ratios");
+  o = CascadeMvsOptions();
+  o.depth_min = 80.0;
+  o.depth_max = 80.0;
+  expect_rejected(o, "depth_max");
+  o = CascadeMvsOptions();
+  o.depth_min = 0.0;
+  expect_rejected(o, "depth_min");
+  o = CascadeMvsOptions();
+  o.sampling = "log";
+  expect_rejected(o, "sampling");
+  o = CascadeMvsOptions();
+  o.base_channels = 0;
+  expect_rejected(o, "base_channels");
+
+  // The constructor checks its options before building anything.
+  o = CascadeMvsOptions();
+  o.sampling = "linear";
+  EXPECT_TRUE(contains(error_of([&] { CascadeMvsNet net(o); }), "model.mvs.sampling"));
+}
+
+}  // namespace
+}  // namespace fd::nets

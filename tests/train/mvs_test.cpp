@@ -1,0 +1,142 @@
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+#include <filesystem>
+
+#include "fusiondepth/data/dtu.h"
+#include "fusiondepth/data/synthetic.h"
+#include "fusiondepth/eval/mvs_eval.h"
+#include "fusiondepth/geometry/projection.h"
+#include "fusiondepth/losses/mvs_loss.h"
+#include "fusiondepth/nets/cas_mvsnet.h"
+#include "fusiondepth/train/mvs_trainer.h"
+#include "test_utils.h"
+
+namespace fd::train {
+namespace {
+
+using fd::testing::error_of;
+using fd::testing::temp_dir;
+
+TEST(MvsLoss, NllIsMinimalWhenTheUncertaintyMatchesTheError) {
+  // pho / U + log U with U = exp(s/2) is minimal at U = pho, i.e. s = 2 log pho.
+  auto pho = torch::full({1, 1, 2, 2}, 0.2);
+  const double best = 2 * std::log(0.2);
+  auto at = [&](double s) { return losses::photometric_nll(pho, torch::full({1, 1, 2, 2}, s)).item<double>(); };
+  EXPECT_LT(at(best), at(best - 0.2));
+  EXPECT_LT(at(best), at(best + 0.2));
+  EXPECT_NEAR(at(best), 1 + std::log(0.2), 1e-6);
+  // Gradient against finite differences.
+  auto s = torch::full({1, 1, 2, 2}, 0.3, torch::kFloat64).requires_grad_(true);
+  auto p = torch::rand({1, 1, 2, 2}, torch::kFloat64);
+  losses::photometric_nll(p, s).backward();
+  const double h = 1e-6;
+  auto sp = s.detach().clone(), sm = s.detach().clone();
+  sp[0][0][1][1] += h;
+  sm[0][0][1][1] -= h;
+  const double numeric = (losses::photometric_nll(p, sp).item<double>() - losses::photometric_nll(p, sm).item<double>()) / (2 * h);
+  EXPECT_NEAR(s.grad()[0][0][1][1].item<double>(), numeric, 1e-7);
+}
+
+TEST(MvsLoss, SupervisedLossVanishesAtTheGroundTruth) {
+  nets::MvsOutput out;
+  auto gt = torch::rand({1, 1, 16, 32}) * 10 + 1;
+  for (int k = 2; k >= 0; --k) {
+    nets::MvsStageOutput st;
+    st.depth = torch::nn::functional::interpolate(
+        gt, torch::nn::functional::InterpolateFuncOptions()
+                .size(std::vector<int64_t>{16 >> k, 32 >> k})
+                .mode(torch::kNearest));
+    out.stages.push_back(st);
+  }
+  losses::MvsLossInputs in;
+  in.ref_image = torch::rand({1, 3, 16, 32});
+  in.gt_depth = gt;
+  losses::MvsLossOptions o;
+  o.mode = "supervised";
+  EXPECT_NEAR(losses::mvs_loss(out, in, o).total.item<float>(), 0, 1e-7);
+  in.gt_depth = gt + 1;
+  EXPECT_GT(losses::mvs_loss(out, in, o).total.item<float>(), 1.0);
+  o.mode = "bogus";
+  EXPECT_NE(error_of([&] { losses::mvs_loss(out, in, o); }).find("loss.mvs_mode"), std::string::npos);
+}
+
+TEST(DtuDataset, ReadsTheSyntheticIndoorLayoutConsistently) {
+  const auto dir = temp_dir();
+  data::SyntheticOptions so;
+  so.preset = "indoor";
+  so.format = "dtu";
+  so.sequences = {"01"};
+  so.frames = 6;
+  so.height = 128;
+  so.width = 160;
+  data::make_synthetic(dir, so);
+  data::DtuOptions o;
+  o.root = dir;
+  o.height = 64;
+  o.width = 96;
+  data::DtuDataset dataset(o);
+  ASSERT_EQ(dataset.size(), 6u);
+  auto batch = data::collate({dataset.get(2)});
+  EXPECT_EQ(batch.image(0).sizes(), (torch::IntArrayRef{1, 3, 64, 96}));
+  EXPECT_EQ(batch.depth.sizes(), (torch::IntArrayRef{1, 1, 128, 160}));
+  // Warping the first source into the reference with the GT depth reproduces the reference.
+  namespace F = torch::nn::functional;
+  auto depth = F::interpolate(batch.depth, F::InterpolateFuncOptions().size(std::vector<int64_t>{64, 96}).mode(torch::kNearest));
+  auto err = [&](const torch::Tensor& d) {
+    auto w = geometry::warp_to_target(batch.image(1), d, batch.inv_K, batch.K, batch.src_from_tgt(1), "zeros");
+    auto mask = w.valid & (d > 0);
+    return (w.image - batch.image(0)).abs().mean(1, true).masked_select(mask).mean().item<double>();
+  };
+  EXPECT_LT(err(depth), 0.06);
+  EXPECT_GT(err(depth * 1.3), 1.3 * err(depth));
+  // A malformed cam file names itself.
+  fd::testing::write_text(dir + "/bad_cam.txt", "extrinsic\n1 0 0\n");
+  EXPECT_NE(error_of([&] { data::read_dtu_camera(dir + "/bad_cam.txt"); }).find("bad_cam.txt"), std::string::npos);
+}
+
+TEST(TrainMvs, TinySelfSupervisedRunTrainsAndEvaluates) {
+  const auto dir = temp_dir();
+  data::SyntheticOptions so;
+  so.sequences = {"00", "09"};
+  so.frames = 6;
+  so.height = 64;
+  so.width = 192;
+  so.seed = 4;
+  so.velodyne = false;
+  data::make_synthetic(dir + "/data", so);
+  MvsTrainerOptions o;
+  o.data.root = dir + "/data";
+  o.data.height = 64;
+  o.data.width = 192;
+  o.data.train_sequences = {"00"};
+  o.data.test_sequences = {"09"};
+  o.data.num_workers = 1;
+  o.mvs.num_depths = {16, 8, 4};
+  o.mvs.depth_min = 1;
+  o.mvs.depth_max = 100;
+  o.train.out_dir = dir + "/run";
+  o.train.batch_size = 2;
+  o.train.num_steps = 3;
+  o.train.lr = 1e-3;
+  o.train.device = "cpu";
+  o.train.threads = 2;
+  const auto r = train_mvs(o);
+  EXPECT_EQ(r.steps, 3);
+  EXPECT_TRUE(std::isfinite(r.final_loss));
+  eval::MvsEvalOptions eo;
+  eo.data = o.data;
+  eo.mvs = o.mvs;
+  eo.checkpoint = r.checkpoint;
+  eo.device = "cpu";
+  eo.out_dir = dir + "/eval";
+  const auto ev = evaluate_mvs(eo);
+  EXPECT_EQ(ev.all.frames.size(), 4u);
+  EXPECT_TRUE(std::isfinite(ev.all.mean.abs_rel));
+  EXPECT_TRUE(std::isfinite(ev.confident.abs_rel));
+  EXPECT_EQ(ev.groups.count("static_textured"), 1u);
+  EXPECT_TRUE(std::filesystem::exists(dir + "/eval/frames.csv"));
+}
+
+}  // namespace
+}  // namespace fd::train
