@@ -48,6 +48,7 @@ Runner add_evaluate(CLI::App& app) {
       bool median = false;
       std::string extra;
       std::string report;
+      eval::GroupErrors groups;
       if (args->mode == "mono") {
         auto o = config::mono_eval_options(config, checkpoint);
         o.out_dir = out_dir;
@@ -56,6 +57,7 @@ Runner add_evaluate(CLI::App& app) {
         frames = r.errors.frames.size();
         median = r.median_scaling;
         extra = eval::groups_json(r.groups);
+        groups = r.groups;
         report = fd::core::str_cat("frames: ", frames, ", skipped (no valid GT): ", r.errors.skipped_no_gt,
                                    ", median scaling: ", median ? "on" : "off", ", ",
                                    static_cast<int>(1000 * r.seconds_per_frame), " ms/frame");
@@ -69,12 +71,16 @@ Runner add_evaluate(CLI::App& app) {
         extra = fd::core::str_cat("\"coverage\":", r.coverage, ",\"confident\":",
                                   eval::errors_json(r.confident, static_cast<int64_t>(frames), median), ",",
                                   eval::groups_json(r.groups));
+        groups = r.groups;
         report = fd::core::str_cat("frames: ", frames, ", median scaling: ", median ? "on" : "off", ", ",
                                    static_cast<int>(1000 * r.seconds_per_frame), " ms/frame; the ",
                                    static_cast<int>(100 * r.coverage), "% most confident pixels: abs_rel ",
                                    r.confident.abs_rel, ", rmse ", r.confident.rmse, ", a1 ", r.confident.a1);
       }
       std::printf("%s\n%s\n%s\n", eval::table_header().c_str(), eval::table_row(mean, label).c_str(), report.c_str());
+      for (const auto& [group, e] : groups) {
+        std::printf("%s\n", eval::table_row(e, "  " + label + ": " + group).c_str());
+      }
       if (!args->json.empty()) {
         io::write_file_atomic(args->json, eval::errors_json(mean, static_cast<int64_t>(frames), median, extra) + "\n");
       }

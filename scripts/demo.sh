@@ -3,8 +3,9 @@
 # every stage this build has, evaluate, and print the table. Results: runs/demo/report.json.
 #   scripts/demo.sh [--quick]        (--quick: the same at tiny scale, a few minutes)
 #
-# Stages in this build: data, monocular (train_mono + evaluate --mode mono). The multi-view and
-# fusion stages are not built yet.
+# Stages in this build: data, monocular (train_mono), multi-view (train_mvs, self-supervised on
+# the driving sequences, and supervised on synthetic indoor scenes in the DTU layout = the paper's
+# "pretrained on DTU" analogue). The fusion stage is not built yet. A killed demo resumes.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -13,50 +14,69 @@ quick=0
 
 scripts/setup.sh
 bin=build/fusiondepth
-out=runs/demo
-mkdir -p "$out"
-
 if [ $quick -eq 1 ]; then
-  data=data/synthetic_quick; frames=24; steps=60; out=runs/demo_quick
+  data=data/synthetic_quick; indoor=data/indoor_dtu_quick; frames=24; out=runs/demo_quick
+  mono_steps=60; mvs_steps=20; pd_steps=20; extra=(--set train.checkpoint_every=30 --set train.val_every=0)
 else
-  data=data/synthetic; frames=200; steps=1500
+  data=data/synthetic; indoor=data/indoor_dtu; frames=200; out=runs/demo
+  mono_steps=1500; mvs_steps=400; pd_steps=200; extra=()
 fi
 mkdir -p "$out"
-set_args=(--set "data.root=$data" --set "train.out_dir=$out/mono" --set "train.num_steps=$steps")
-[ $quick -eq 1 ] && set_args+=(--set train.checkpoint_every=30 --set train.val_every=30)
 
 if [ ! -f "$data/poses/09.txt" ]; then
-  echo "== rendering the synthetic dataset into $data ($frames frames per sequence, 640x192)"
+  echo "== rendering the synthetic driving dataset into $data ($frames frames per sequence, 640x192)"
   rm -rf "$data"
-  "$bin" make_synthetic --out "$data" --sequences 00,01,02,09 --frames "$frames" \
-    --height 192 --width 640 --seed 0
+  "$bin" make_synthetic --out "$data" --sequences 00,01,02,09 --frames "$frames" --height 192 --width 640 --seed 0
 fi
-
+if [ ! -f "$indoor/Cameras/pair.txt" ]; then
+  echo "== rendering the synthetic indoor scenes (DTU layout) into $indoor"
+  rm -rf "$indoor"
+  "$bin" make_synthetic --out "$indoor" --preset indoor --format dtu --sequences 01,02 --frames 30 \
+    --height 128 --width 160 --seed 0
+fi
 echo "== ground truth from the simulated velodyne (depth_velo) for test sequence 09"
 "$bin" velodyne_to_depth --data "$data" --sequences 09 --out-dir depth_velo --overwrite > /dev/null
 
-echo "== stage 1: train_mono ($steps steps; log: $out/mono/log.csv)"
-start=$(date +%s)
-"$bin" train_mono --config configs/synthetic/mono.yaml "${set_args[@]}" --set train.resume=true
-echo "train_mono took $(( $(date +%s) - start )) s"
+mono=(--config configs/synthetic/mono.yaml --set "data.root=$data" --set "train.out_dir=$out/mono"
+      --set "train.num_steps=$mono_steps" "${extra[@]}")
+mvs=(--config configs/synthetic/mvs.yaml --set "data.root=$data" --set "train.out_dir=$out/mvs"
+     --set "train.num_steps=$mvs_steps" "${extra[@]}")
+pd=(--config configs/synthetic/mvs_indoor_supervised.yaml --set "data.root=$indoor" --set "train.out_dir=$out/mvs_pd"
+    --set "train.num_steps=$pd_steps" --set data.train_sequences=01,02 "${extra[@]}")
+
+stage() {  # stage NAME COMMAND...
+  local name="$1"; shift
+  echo "== $name"
+  local start; start=$(date +%s)
+  "$@" --set train.resume=true
+  echo "$name took $(( $(date +%s) - start )) s"
+}
+stage "stage 1: train_mono ($mono_steps steps)" "$bin" train_mono "${mono[@]}"
+stage "stage 1: train_mvs, self-supervised ($mvs_steps steps)" "$bin" train_mvs "${mvs[@]}"
+stage "stage 1: train_mvs, supervised on indoor DTU-layout scenes ($pd_steps steps)" "$bin" train_mvs "${pd[@]}"
 
 gt="$data/sequences/09/depth_2"
 echo "== evaluation on test sequence 09"
-"$bin" evaluate --config configs/synthetic/mono.yaml "${set_args[@]}" --mode mono \
-  --label "mono (pretrained)" --json "$out/mono.json" > "$out/mono.txt"
-"$bin" evaluate --gt-dir "$gt" --constant-baseline --label "constant (median GT)" --json "$out/constant.json" > "$out/constant.txt"
-"$bin" evaluate --pred-dir "$gt" --gt-dir "$data/sequences/09/depth_velo" \
-  --label "dense GT vs velodyne GT" --json "$out/velodyne_gt.json" \
-  > "$out/velodyne_gt.txt"
+"$bin" evaluate "${mono[@]}" --mode mono --label "mono (pretrained)" --json "$out/mono.json" > "$out/mono.txt"
+"$bin" evaluate "${mvs[@]}" --mode mvs --label "MVS only" --json "$out/mvs.json" > "$out/mvs.txt"
+"$bin" evaluate "${mvs[@]}" --mode mvs --checkpoint "$out/mvs_pd/last.pt" --out-dir "$out/mvs_pd/eval_driving" \
+  --label "MVS only, indoor-supervised" --json "$out/mvs_pd.json" > "$out/mvs_pd.txt"
+"$bin" evaluate --gt-dir "$gt" --constant-baseline --label "constant (median GT)" --json "$out/constant.json" \
+  > "$out/constant.txt"
+"$bin" evaluate --pred-dir "$gt" --gt-dir "$data/sequences/09/depth_velo" --label "dense GT vs velodyne GT" \
+  --json "$out/velodyne_gt.json" > "$out/velodyne_gt.txt"
 
-printf '{"mono": %s, "constant_baseline": %s, "dense_gt_vs_velodyne": %s}\n' \
-  "$(cat "$out/mono.json")" "$(cat "$out/constant.json")" "$(cat "$out/velodyne_gt.json")" > "$out/report.json"
+printf '{"mono": %s, "mvs": %s, "mvs_pd": %s, "constant_baseline": %s, "dense_gt_vs_velodyne": %s}\n' \
+  "$(cat "$out/mono.json")" "$(cat "$out/mvs.json")" "$(cat "$out/mvs_pd.json")" "$(cat "$out/constant.json")" \
+  "$(cat "$out/velodyne_gt.json")" > "$out/report.json"
 
 echo
 head -n 1 "$out/mono.txt"
-sed -n 2p "$out/mono.txt"
-sed -n 2p "$out/constant.txt"
-sed -n 2p "$out/velodyne_gt.txt"
-sed -n 3p "$out/mono.txt"
+for f in mono mvs mvs_pd constant velodyne_gt; do sed -n 2p "$out/$f.txt"; done
 echo
-echo "report: $out/report.json; previews: $out/mono/eval_mono/previews/"
+echo "per pixel group (synthetic labels): where monocular and multi-view depth complement each other"
+grep -h ": static_textured\|: low_texture\|: moving" "$out/mono.txt" "$out/mvs.txt" "$out/mvs_pd.txt" || true
+echo
+for f in mono mvs mvs_pd; do sed -n 3p "$out/$f.txt"; done
+echo
+echo "report: $out/report.json; previews: $out/{mono,mvs}/eval_{mono,mvs}/previews/"

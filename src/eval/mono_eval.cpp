@@ -49,15 +49,6 @@ torch::Tensor predict_inv_depth(nets::DepthNet& net, const torch::Tensor& image,
   return nets::disp_to_inv_depth(out.disp[0], options.min_depth, options.max_depth);
 }
 
-torch::Tensor resize_to(const torch::Tensor& map, int64_t h, int64_t w) {  // [1,1,h0,w0] -> [h,w]
-  return F::interpolate(map, F::InterpolateFuncOptions()
-                                 .size(std::vector<int64_t>{h, w})
-                                 .mode(torch::kBilinear)
-                                 .align_corners(false))
-      .squeeze(0)
-      .squeeze(0);
-}
-
 }  // namespace
 
 MonoEvalResult evaluate_mono(const MonoEvalOptions& o) {
@@ -96,7 +87,8 @@ MonoEvalResult evaluate_mono(const MonoEvalOptions& o) {
     const auto t0 = std::chrono::steady_clock::now();
     auto inv = predict_inv_depth(net, sample.images[0].unsqueeze(0).to(device), o.depth).cpu();
     predict_seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    auto pred = 1.0 / resize_to(inv, gt.size(0), gt.size(1)).clamp_min(1e-6);
+    // The prediction is resized in inverse depth to the GT size (as Monodepth2's evaluation).
+    auto pred = io::resize_depth(1.0 / inv[0][0].clamp_min(1e-6), static_cast<int>(gt.size(0)), static_cast<int>(gt.size(1)));
     const std::string name = sample.sequence + "_" + data::frame_name(sample.frame);
     FrameErrors frame{name, compute_depth_errors(pred, gt, metric)};
     acc.add(frame.errors);
@@ -155,7 +147,7 @@ int64_t infer_mono_folder(const std::string& input_dir, const std::string& out_d
     io::ImageSize size;
     auto image = io::read_rgb(path.string(), o.height, o.width, &size);
     auto inv = predict_inv_depth(net, image.unsqueeze(0).to(device), o.depth).cpu();
-    auto depth = 1.0 / resize_to(inv, size.height, size.width).clamp_min(1e-6);
+    auto depth = io::resize_depth(1.0 / inv[0][0].clamp_min(1e-6), size.height, size.width);
     const auto stem = (fs::path(out_dir) / path.stem()).string();
     if (o.format == "png") {
       io::write_depth_png(stem + ".png", depth);

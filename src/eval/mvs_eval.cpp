@@ -24,14 +24,10 @@ namespace F = torch::nn::functional;
 
 namespace {
 
-torch::Tensor resize_to(const torch::Tensor& map, int64_t h, int64_t w, bool nearest = false) {  // [1,1,.,.] -> [h,w]
-  auto options = F::InterpolateFuncOptions().size(std::vector<int64_t>{h, w});
-  if (nearest) {
-    options.mode(torch::kNearest);
-  } else {
-    options.mode(torch::kBilinear).align_corners(false);
-  }
-  return F::interpolate(map, options).squeeze(0).squeeze(0);
+torch::Tensor resize_nearest(const torch::Tensor& map, int64_t h, int64_t w) {  // [1,1,.,.] -> [h,w]
+  return F::interpolate(map, F::InterpolateFuncOptions().size(std::vector<int64_t>{h, w}).mode(torch::kNearest))
+      .squeeze(0)
+      .squeeze(0);
 }
 
 }  // namespace
@@ -88,8 +84,7 @@ MvsEvalResult evaluate_mvs(const MvsEvalOptions& o) {
     seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     const auto& last = out.stages.back();
     // Inverse depth is resized to the GT size, as for the monocular model.
-    auto inv = resize_to(1.0 / last.depth.cpu().clamp_min(1e-3), gt.size(0), gt.size(1));
-    auto pred = 1.0 / inv.clamp_min(1e-6);
+    auto pred = io::resize_depth(last.depth[0][0].cpu(), static_cast<int>(gt.size(0)), static_cast<int>(gt.size(1)));
     const std::string name = batch.sequences[0] + "_" + data::frame_name(batch.frames[0]);
     FrameErrors frame{name, compute_depth_errors(pred, gt, metric)};
     all.add(frame.errors);
@@ -97,7 +92,7 @@ MvsEvalResult evaluate_mvs(const MvsEvalOptions& o) {
     // The most confident `coverage` of the valid pixels by predicted variance.
     auto valid = (gt > metric.min_depth) & (gt < metric.max_depth);
     torch::Tensor uncertainty = last.log_var.defined() ? last.log_var : -last.confidence;
-    auto u = resize_to(uncertainty.cpu(), gt.size(0), gt.size(1), /*nearest=*/true);
+    auto u = resize_nearest(uncertainty.cpu(), gt.size(0), gt.size(1));
     auto uv = u.masked_select(valid);
     const int64_t keep = std::max<int64_t>(1, static_cast<int64_t>(o.coverage * static_cast<double>(uv.size(0))));
     const double threshold = std::get<0>(uv.sort()).index({keep - 1}).item<double>();

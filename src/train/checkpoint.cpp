@@ -5,6 +5,7 @@
 #include <ATen/CPUGeneratorImpl.h>
 
 #include <filesystem>
+#include <limits>
 #include <sstream>
 
 #include "fusiondepth/core/check.h"
@@ -68,7 +69,9 @@ TrainState load_checkpoint(const std::string& path, const NamedModules& modules,
   state.skipped_steps = read_scalar("state.skipped_steps").item<int64_t>();
   state.augment_rng = static_cast<uint64_t>(read_scalar("state.augment_rng").item<int64_t>());
   state.last_loss = read_scalar("state.last_loss").item<double>();
-  state.last_val = read_scalar("state.last_val").item<double>();
+  torch::Tensor last_val;  // absent in checkpoints written before it was added
+  state.last_val = archive.try_read("state.last_val", last_val) ? last_val.item<double>()
+                                                                  : std::numeric_limits<double>::quiet_NaN();
   if (optimizer != nullptr) {
     torch::serialize::InputArchive sub;
     FD_CHECK_FILE(archive.try_read("optimizer", sub), "checkpoint ", path, " has no optimiser state");
