@@ -18,17 +18,6 @@ void AugmentOptions::Check() const {
   FD_CHECK_ARG(hue >= 0 && hue <= 0.5, "augment.hue must be in [0,0.5], got ", hue);
 }
 
-uint64_t Rng::next_u64() {
-  uint64_t z = (state_ += 0x9e3779b97f4a7c15ULL);
-  z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
-  z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
-  return z ^ (z >> 31);
-}
-
-double Rng::uniform(double lo, double hi) {
-  return lo + (hi - lo) * static_cast<double>(next_u64() >> 11) * 0x1.0p-53;
-}
-
 namespace {
 
 // RGB [B,3,H,W] <-> HSV with h in [0,1).

@@ -3,20 +3,9 @@
 #include <torch/torch.h>
 
 #include "fusiondepth/core/check.h"
+#include "fusiondepth/core/rng.h"
 
 namespace fd::data {
-
-namespace {
-
-// splitmix64: a small, portable PRNG so permutations are the same on every platform.
-uint64_t splitmix64(uint64_t& state) {
-  uint64_t z = (state += 0x9e3779b97f4a7c15ULL);
-  z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
-  z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
-  return z ^ (z >> 31);
-}
-
-}  // namespace
 
 void LoaderOptions::Check() const {
   FD_CHECK_ARG(batch_size >= 1, "loader batch_size must be >= 1, got ", batch_size);
@@ -30,10 +19,10 @@ std::vector<size_t> epoch_indices(size_t dataset_size, const LoaderOptions& opti
   std::vector<size_t> perm(dataset_size);
   for (size_t i = 0; i < dataset_size; ++i) perm[i] = i;
   if (options.shuffle) {
-    uint64_t state = options.seed * 0x2545f4914f6cdd1dULL + static_cast<uint64_t>(epoch) + 1;
+    core::Rng rng(options.seed * 0x2545f4914f6cdd1dULL + static_cast<uint64_t>(epoch) + 1);
     for (size_t i = dataset_size; i > 1; --i) {
       // Unbiased enough for dataset sizes far below 2^64 (modulo bias < 2^-40).
-      const size_t j = static_cast<size_t>(splitmix64(state) % i);
+      const size_t j = static_cast<size_t>(rng.next_u64() % i);
       std::swap(perm[i - 1], perm[j]);
     }
   }

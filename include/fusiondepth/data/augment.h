@@ -7,6 +7,7 @@
 #include <cstdint>
 #include <vector>
 
+#include "fusiondepth/core/rng.h"
 #include "fusiondepth/data/sample.h"
 
 namespace fd::data {
@@ -26,18 +27,8 @@ struct AugmentOptions {
   void Check() const;
 };
 
-// A small portable PRNG (splitmix64) whose state is one integer, so a checkpoint can store it.
-class Rng {
- public:
-  explicit Rng(uint64_t seed = 0) : state_(seed) {}
-  uint64_t next_u64();
-  double uniform(double lo = 0.0, double hi = 1.0);  // [lo, hi)
-  uint64_t state() const { return state_; }
-  void set_state(uint64_t state) { state_ = state; }
-
- private:
-  uint64_t state_;
-};
+// The augmentation RNG (its state is checkpointed).
+using Rng = core::Rng;
 
 struct AugmentedBatch {
   Batch batch;                        // flipped where chosen: original colours (for the loss)
