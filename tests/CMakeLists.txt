@@ -18,6 +18,7 @@ add_executable(fusiondepth_tests
   losses/photometric_test.cpp
   train/train_test.cpp
   train/mvs_test.cpp
+  train/loop_test.cpp
   nets/cas_mvsnet_test.cpp
   eval/metrics_test.cpp
 )

@@ -1,0 +1,130 @@
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+#include <algorithm>
+#include <cmath>
+
+#include "fusiondepth/io/text.h"
+#include "fusiondepth/train/loop.h"
+#include "test_utils.h"
+
+namespace fd::train {
+namespace {
+
+using fd::testing::error_of;
+using fd::testing::temp_dir;
+
+// Samples carry their index as a 1x1 "image".
+class TinyDataset : public data::Dataset {
+ public:
+  size_t size() const override { return 8; }
+  data::Sample get(size_t i) const override {
+    data::Sample s;
+    s.frame_ids = {0};
+    s.images = {torch::full({1, 1, 1}, static_cast<float>(i + 1))};
+    s.K = torch::eye(4);
+    s.sequence = "00";
+    s.frame = static_cast<int>(i);
+    return s;
+  }
+};
+
+struct Net : torch::nn::Module {
+  Net() {
+    linear = register_module("linear", torch::nn::Linear(1, 1));
+    bn = register_module("bn", torch::nn::BatchNorm1d(1));
+  }
+  torch::Tensor forward(const torch::Tensor& x) { return linear(bn(x)); }
+  torch::nn::Linear linear{nullptr};
+  torch::nn::BatchNorm1d bn{nullptr};
+};
+
+// Non-finite losses: the step is skipped and counted, the weights and the BatchNorm statistics
+// stay as they were, and after train.max_bad_steps in a row the run stops with the checkpoint path.
+TEST(TrainLoop, SkipsNonFiniteStepsAndStopsAfterTooMany) {
+  const auto dir = temp_dir();
+  TinyDataset dataset;
+  auto net = std::make_shared<Net>();
+  TrainLoop loop;
+  loop.name = "loop_test";
+  loop.options.out_dir = dir;
+  loop.options.batch_size = 2;
+  loop.options.num_steps = 6;
+  loop.options.lr = 1e-2;
+  loop.options.checkpoint_every = 0;
+  loop.options.max_bad_steps = 3;
+  loop.num_workers = 0;
+  loop.train_data = &dataset;
+  loop.modules = {{"net", net.get()}};
+  loop.parameters = net->parameters();
+  std::vector<int> poison;  // steps (0-based calls) whose loss is NaN
+  int calls = 0;
+  loop.step = [&](const data::Batch& batch, bool) {
+    const int call = calls++;
+    auto x = batch.images[0].view({-1, 1});
+    auto loss = net->forward(x).pow(2).mean();
+    const bool bad = std::find(poison.begin(), poison.end(), call) != poison.end();
+    StepOutput out;
+    out.loss = bad ? loss * std::nan("") : loss;
+    return out;
+  };
+  // Steps 2 and 3 are poisoned: both skipped, training goes on.
+  poison = {2, 3};
+  const auto r = run_training(loop);
+  EXPECT_EQ(r.steps, 6);
+  EXPECT_EQ(r.skipped_steps, 2);
+  EXPECT_TRUE(std::isfinite(r.final_loss));
+  EXPECT_TRUE(torch::isfinite(net->bn->running_mean).all().item<bool>());
+  EXPECT_TRUE(torch::isfinite(net->linear->weight).all().item<bool>());
+  const auto log = io::read_lines(dir + "/log.csv");
+  ASSERT_EQ(log.size(), 7u);
+  EXPECT_NE(log[4].find("nan"), std::string::npos) << log[4];  // step 3's loss is logged as nan
+  EXPECT_EQ(log[6].substr(log[6].rfind(',') + 1), "2");        // skipped count
+
+  // A skipped step leaves weights and BatchNorm statistics untouched.
+  {
+    auto fresh = std::make_shared<Net>();
+    TrainLoop one = loop;
+    one.options.out_dir = dir + "/one";
+    one.options.num_steps = 1;
+    one.modules = {{"net", fresh.get()}};
+    one.parameters = fresh->parameters();
+    auto weight = fresh->linear->weight.detach().clone();
+    auto mean = fresh->bn->running_mean.clone();
+    one.step = [&](const data::Batch& batch, bool) {
+      StepOutput out;
+      out.loss = fresh->forward(batch.images[0].view({-1, 1})).pow(2).mean() * std::nan("");
+      return out;
+    };
+    const auto skipped = run_training(one);
+    EXPECT_EQ(skipped.skipped_steps, 1);
+    EXPECT_TRUE(torch::equal(fresh->linear->weight, weight));
+    EXPECT_TRUE(torch::equal(fresh->bn->running_mean, mean));
+  }
+
+  // Three in a row: the run stops and names the last good checkpoint.
+  calls = 0;
+  poison = {1, 2, 3, 4, 5};
+  loop.options.out_dir = dir + "/stop";
+  const auto msg = error_of([&] { run_training(loop); });
+  EXPECT_NE(msg.find("3 consecutive steps with a non-finite loss"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("last.pt"), std::string::npos) << msg;
+}
+
+TEST(TrainLoop, RejectsATrainingSetSmallerThanOneBatch) {
+  TinyDataset dataset;
+  Net net;
+  TrainLoop loop;
+  loop.options.out_dir = temp_dir();
+  loop.options.batch_size = 16;
+  loop.options.num_steps = 1;
+  loop.num_workers = 0;
+  loop.train_data = &dataset;
+  loop.modules = {{"net", &net}};
+  loop.parameters = net.parameters();
+  loop.step = [&](const data::Batch&, bool) { return StepOutput{torch::zeros({}, torch::requires_grad()), {}}; };
+  EXPECT_NE(error_of([&] { run_training(loop); }).find("smaller than one batch"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace fd::train
