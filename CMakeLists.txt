@@ -63,11 +63,18 @@ set(FD_SOURCES
   src/train/loop.cpp
   src/train/mono_trainer.cpp
   src/train/mvs_trainer.cpp
+  src/train/fusion_trainer.cpp
+  src/fusion/options.cpp
+  src/fusion/depth_filter.cpp
+  src/fusion/consistency.cpp
+  src/fusion/fusion.cpp
   src/eval/metrics.cpp
   src/eval/mono_eval.cpp
   src/eval/mvs_eval.cpp
   src/eval/groups.cpp
   src/eval/evaluate.cpp
+  src/eval/sparsification.cpp
+  src/eval/fusion_eval.cpp
 )
 add_library(fusiondepth SHARED ${FD_SOURCES})
 add_library(fusiondepth::fusiondepth ALIAS fusiondepth)
@@ -97,6 +104,7 @@ add_executable(fusiondepth_cli
   apps/cmd_evaluate.cpp
   apps/cmd_train_mono.cpp
   apps/cmd_train_mvs.cpp
+  apps/cmd_train_fusion.cpp
   apps/cmd_infer.cpp
 )
 set_target_properties(fusiondepth_cli PROPERTIES OUTPUT_NAME fusiondepth

@@ -29,15 +29,15 @@ Runner add_evaluate(CLI::App& app) {
   app.add_option("--json", args->json, "Write the metrics as JSON");
   app.add_option("--csv", args->csv, "Write per-frame metrics as CSV");
   app.add_option("--config", args->config, "Config of a trained model (with --mode)");
-  app.add_option("--mode", args->mode, "mono (mvs, fused: not in this build yet)");
+  app.add_option("--mode", args->mode, "mono | mvs | fused");
   app.add_option("--checkpoint", args->checkpoint, "Checkpoint (default: train.out_dir/last.pt)");
   app.add_option("--out-dir", args->out_dir, "Per-frame CSV and previews (default: train.out_dir/eval_MODE)");
   app.add_option("--set", args->overrides, "Override a config key: key.path=value (repeatable)");
   return [=] {
     if (!args->config.empty() || !args->mode.empty()) {
       FD_CHECK_ARG(!args->config.empty() && !args->mode.empty(), "evaluate needs both --config and --mode");
-      FD_CHECK_ARG(args->mode == "mono" || args->mode == "mvs", "evaluate --mode ", args->mode,
-                   ": this build has mono and mvs (fused comes with the fusion stage)");
+      FD_CHECK_ARG(args->mode == "mono" || args->mode == "mvs" || args->mode == "fused", "evaluate --mode ",
+                   args->mode, ": expected mono, mvs or fused");
       const auto config = config::load_config(args->config, args->overrides);
       const std::string checkpoint =
           args->checkpoint.empty() ? config.train.out_dir + "/last.pt" : args->checkpoint;
@@ -48,6 +48,7 @@ Runner add_evaluate(CLI::App& app) {
       bool median = false;
       std::string extra;
       std::string report;
+      std::string fused_json;  // the whole JSON of --mode fused
       eval::GroupErrors groups;
       if (args->mode == "mono") {
         auto o = config::mono_eval_options(config, checkpoint);
@@ -61,6 +62,27 @@ Runner add_evaluate(CLI::App& app) {
         report = fd::core::str_cat("frames: ", frames, ", skipped (no valid GT): ", r.errors.skipped_no_gt,
                                    ", median scaling: ", median ? "on" : "off", ", ",
                                    static_cast<int>(1000 * r.seconds_per_frame), " ms/frame");
+      } else if (args->mode == "fused") {
+        auto o = config::fused_eval_options(config, checkpoint);
+        o.out_dir = out_dir;
+        const auto r = eval::evaluate_fused(o);
+        mean = r.fused.mean;
+        frames = r.fused.frames.size();
+        median = r.median_scaling;
+        groups = r.groups;
+        fused_json = eval::fused_json(r);
+        report = fd::core::str_cat(
+            "frames: ", frames, ", median scaling: ", median ? "on" : "off", ", scale alignment: ",
+            r.aligned ? fd::core::str_cat("on (mean factor ", r.mean_scale, ")") : std::string("off"),
+            ", inlier observations per frame: ", static_cast<int64_t>(r.inliers_per_frame), ", refined pixels: ",
+            100 * r.refined_fraction, "%, ", static_cast<int>(1000 * r.seconds_mvs), " ms MVS + ",
+            static_cast<int>(1000 * r.seconds_fusion), " ms fusion per frame\n",
+            eval::table_row(r.mono, "  same DepthNet alone"), "\n", eval::table_row(r.mvs, "  MVSNet alone"), "\n",
+            "on the refined pixels only:\n", eval::table_row(r.fused_refined, "  fused"), "\n",
+            eval::table_row(r.mono_refined, "  DepthNet"), "\n", eval::table_row(r.mvs_refined, "  MVSNet"), "\n",
+            "AUSE abs_rel / rmse / 1-a1: before refinement ", r.before.ause.at("abs_rel"), " / ",
+            r.before.ause.at("rmse"), " / ", r.before.ause.at("one_minus_a1"), ", after ", r.after.ause.at("abs_rel"),
+            " / ", r.after.ause.at("rmse"), " / ", r.after.ause.at("one_minus_a1"));
       } else {
         auto o = config::mvs_eval_options(config, checkpoint);
         o.out_dir = out_dir;
@@ -82,7 +104,9 @@ Runner add_evaluate(CLI::App& app) {
         std::printf("%s\n", eval::table_row(e, "  " + label + ": " + group).c_str());
       }
       if (!args->json.empty()) {
-        io::write_file_atomic(args->json, eval::errors_json(mean, static_cast<int64_t>(frames), median, extra) + "\n");
+        io::write_file_atomic(args->json, (fused_json.empty()
+                                               ? eval::errors_json(mean, static_cast<int64_t>(frames), median, extra)
+                                               : fused_json) + "\n");
       }
       return 0;
     }

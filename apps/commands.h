@@ -15,6 +15,7 @@ Runner add_velodyne_to_depth(CLI::App& app);
 Runner add_evaluate(CLI::App& app);
 Runner add_train_mono(CLI::App& app);
 Runner add_train_mvs(CLI::App& app);
+Runner add_train_fusion(CLI::App& app);
 Runner add_infer(CLI::App& app);
 
 }  // namespace fd::apps

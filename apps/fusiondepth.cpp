@@ -28,6 +28,8 @@ int main(int argc, char** argv) {
       fd::apps::add_train_mono);
   add("train_mvs", "Stage 1: train the Cascade MVSNet (self-supervised, or supervised on DTU)",
       fd::apps::add_train_mvs);
+  add("train_fusion", "Stage 2: online fusion retraining of the DepthNet (L_mono + fused-depth NLL)",
+      fd::apps::add_train_fusion);
   add("infer", "Depth for a folder of images with a trained model", fd::apps::add_infer);
   add("evaluate", "Depth metrics (the paper's table) of predictions against ground truth",
       fd::apps::add_evaluate);

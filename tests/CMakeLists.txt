@@ -21,6 +21,8 @@ add_executable(fusiondepth_tests
   train/loop_test.cpp
   nets/cas_mvsnet_test.cpp
   eval/metrics_test.cpp
+  eval/sparsification_test.cpp
+  fusion/fusion_test.cpp
 )
 target_include_directories(fusiondepth_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(fusiondepth_tests PRIVATE fusiondepth GTest::gtest ${OpenCV_LIBS} Threads::Threads)

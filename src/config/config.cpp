@@ -118,6 +118,38 @@ void visit(V& v, eval::EvalOptions& o) {
   v.field("min_depth", o.min_depth);
   v.field("median_scaling", o.median_scaling);
   v.field("coverage", o.coverage);
+  v.field("frame_stride", o.frame_stride);
+}
+
+template <typename V>
+void visit(V& v, fusion::ConsistencyOptions& o) {
+  v.field("max_reprojection_error", o.max_reprojection_error);
+  v.field("max_relative_depth_error", o.max_relative_depth_error);
+  v.field("min_consistent_views", o.min_consistent_views);
+  v.field("pixel_noise", o.pixel_noise);
+}
+
+template <typename V>
+void visit(V& v, fusion::DepthFilterOptions& o) {
+  v.field("a0", o.a0);
+  v.field("b0", o.b0);
+  v.field("min_inv_depth", o.min_inv_depth);
+  v.field("outlier_range_sigmas", o.outlier_range_sigmas);
+  v.field("min_sigma", o.min_sigma);
+}
+
+template <typename V>
+void visit(V& v, Config& c, fusion::FusionOptions& o) {
+  v.field("view_sets", o.view_sets);
+  v.field("align_scale", o.align_scale);
+  v.field("mvs_batch", o.mvs_batch);
+  v.field("nll_weight", o.nll_weight);
+  v.field("depth_checkpoint", o.depth_checkpoint);
+  v.field("mvs_checkpoint", o.mvs_checkpoint);
+  v.field("cache_observations", o.cache_observations);
+  v.field("mono_frame_ids", c.fusion_mono_frame_ids);
+  v.section("consistency", [&] { visit(v, o.consistency); });
+  v.section("filter", [&] { visit(v, o.filter); });
 }
 
 template <typename V>
@@ -131,6 +163,7 @@ void visit(V& v, Config& c) {
     visit(v, c.loss);
     visit(v, c.mvs_loss);
   });
+  v.section("fusion", [&] { visit(v, c, c.fusion); });
   v.section("train", [&] { visit(v, c.train); });
   v.section("eval", [&] { visit(v, c.eval); });
 }
@@ -326,6 +359,15 @@ class Writer {
     for (int x : v) out_ << x;
     out_ << YAML::EndSeq;
   }
+  void field(const std::string& name, const std::vector<std::vector<int>>& v) {
+    out_ << YAML::Key << name << YAML::Value << YAML::Flow << YAML::BeginSeq;
+    for (const auto& row : v) {
+      out_ << YAML::Flow << YAML::BeginSeq;
+      for (int x : row) out_ << x;
+      out_ << YAML::EndSeq;
+    }
+    out_ << YAML::EndSeq;
+  }
   void field(const std::string& name, const std::vector<double>& v) {
     out_ << YAML::Key << name << YAML::Value << YAML::Flow << YAML::BeginSeq;
     for (double x : v) out_ << format_double(x);
@@ -431,6 +473,38 @@ eval::MvsEvalOptions mvs_eval_options(const Config& c, const std::string& checkp
   return o;
 }
 
+train::FusionTrainerOptions fusion_trainer_options(const Config& c, const std::string& resolved_yaml) {
+  train::FusionTrainerOptions o;
+  o.data = c.data;
+  o.augment = c.augment;
+  o.depth = c.model.depth;
+  o.pose_net = c.model.pose_net;
+  o.pose = c.model.pose;
+  o.mvs = c.model.mvs;
+  o.loss = c.loss;
+  o.loss.min_depth = c.model.depth.min_depth;
+  o.loss.max_depth = c.model.depth.max_depth;
+  o.fusion = c.fusion;
+  o.mono_frame_ids = c.fusion_mono_frame_ids;
+  o.train = c.train;
+  o.config_yaml = resolved_yaml;
+  return o;
+}
+
+eval::FusedEvalOptions fused_eval_options(const Config& c, const std::string& depth_checkpoint) {
+  eval::FusedEvalOptions o;
+  o.data = c.data;
+  o.depth = c.model.depth;
+  o.mvs = c.model.mvs;
+  o.fusion = c.fusion;
+  o.eval = c.eval;
+  o.pose_source = c.model.pose.source;
+  o.depth_checkpoint = depth_checkpoint;
+  o.mvs_checkpoint = c.fusion.mvs_checkpoint;
+  o.device = c.train.device;
+  return o;
+}
+
 void Config::Check() const {
   data.Check();
   augment.Check();
@@ -440,6 +514,7 @@ void Config::Check() const {
   model.mvs.Check();
   loss.Check();
   mvs_loss.Check();
+  fusion.Check();
   train.Check();
   eval.Check();
 }

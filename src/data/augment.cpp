@@ -64,11 +64,15 @@ AugmentedBatch augment(const Batch& batch, const AugmentOptions& options, Rng& r
   const int64_t b = batch.size();
   AugmentedBatch out;
   out.batch = batch;
+  out.flipped.assign(static_cast<size_t>(b), false);
   std::vector<int64_t> flip_rows;
   std::vector<float> bright(b, 1.f), contr(b, 1.f), satur(b, 1.f), hue(b, 0.f);
   bool any_jitter = false;
   for (int64_t i = 0; i < b; ++i) {
-    if (rng.uniform() < options.flip_probability) flip_rows.push_back(i);
+    if (rng.uniform() < options.flip_probability) {
+      flip_rows.push_back(i);
+      out.flipped[static_cast<size_t>(i)] = true;
+    }
     if (rng.uniform() < options.jitter_probability) {
       any_jitter = true;
       bright[i] = static_cast<float>(rng.uniform(1 - options.brightness, 1 + options.brightness));

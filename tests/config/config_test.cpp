@@ -149,6 +149,22 @@ TEST(Config, ResolvedConfigRoundTrips) {
   EXPECT_EQ(to_yaml(load_config(dir + "/config.yaml")), text);
 }
 
+TEST(Config, FusionSectionRoundTripsAndChecksViewSets) {
+  const auto a = parse_config("fusion:\n  view_sets: [[-1, 1], [-3, 2, 1]]\n  consistency:\n    max_relative_depth_error: 0.01\n",
+                              {"fusion.filter.a0=5", "fusion.mono_frame_ids=-1,1"});
+  EXPECT_EQ(a.fusion.view_sets, (std::vector<std::vector<int>>{{-1, 1}, {-3, 2, 1}}));
+  EXPECT_EQ(a.fusion.consistency.max_relative_depth_error, 0.01);
+  EXPECT_EQ(a.fusion.filter.a0, 5.0);
+  const auto text = to_yaml(a);
+  EXPECT_EQ(to_yaml(parse_config(text, {}, "resolved")), text);
+  const auto b = parse_config("", {"fusion.view_sets=[[-2, 2]]"});
+  EXPECT_EQ(b.fusion.view_sets, (std::vector<std::vector<int>>{{-2, 2}}));
+  auto msg = error_of([] { parse_config("fusion:\n  view_sets: [[0, 1]]\n"); });
+  EXPECT_NE(msg.find("fusion.view_sets[0]"), std::string::npos) << msg;
+  msg = error_of([] { parse_config("fusion:\n  filter:\n    c0: 1\n"); });
+  EXPECT_NE(msg.find("fusion.filter.c0"), std::string::npos) << msg;
+}
+
 TEST(Config, ShippedConfigsParse) {
   const char* source = std::getenv("FD_SOURCE_DIR");
   ASSERT_NE(source, nullptr) << "FD_SOURCE_DIR is set by ctest";

@@ -9,12 +9,15 @@
 #include "fusiondepth/data/augment.h"
 #include "fusiondepth/data/options.h"
 #include "fusiondepth/eval/mono_eval.h"
+#include "fusiondepth/eval/fusion_eval.h"
 #include "fusiondepth/eval/mvs_eval.h"
+#include "fusiondepth/fusion/options.h"
 #include "fusiondepth/losses/mvs_loss.h"
 #include "fusiondepth/train/mvs_trainer.h"
 #include "fusiondepth/eval/options.h"
 #include "fusiondepth/losses/photometric.h"
 #include "fusiondepth/nets/options.h"
+#include "fusiondepth/train/fusion_trainer.h"
 #include "fusiondepth/train/mono_trainer.h"
 #include "fusiondepth/train/options.h"
 
@@ -33,6 +36,8 @@ struct Config {
   ModelConfig model;
   losses::MonoLossOptions loss;  // loss.alpha, loss.smoothness, loss.automask (depth range from model.depth)
   losses::MvsLossOptions mvs_loss;  // loss.mvs_mode, loss.mvs_stage_weights, loss.mvs_smoothness
+  fusion::FusionOptions fusion;  // fusion.* (view sets, consistency, filter, stage-1 checkpoints)
+  std::vector<int> fusion_mono_frame_ids = {-1, 1};  // fusion.mono_frame_ids: L_mono's sources
   train::TrainOptions train;
   eval::EvalOptions eval;
 
@@ -60,5 +65,8 @@ train::MonoTrainerOptions mono_trainer_options(const Config& config, const std::
 eval::MonoEvalOptions mono_eval_options(const Config& config, const std::string& checkpoint);
 train::MvsTrainerOptions mvs_trainer_options(const Config& config, const std::string& resolved_yaml);
 eval::MvsEvalOptions mvs_eval_options(const Config& config, const std::string& checkpoint);
+train::FusionTrainerOptions fusion_trainer_options(const Config& config, const std::string& resolved_yaml);
+// depth_checkpoint: the DepthNet to fuse (train_fusion's last.pt, or train_mono's).
+eval::FusedEvalOptions fused_eval_options(const Config& config, const std::string& depth_checkpoint);
 
 }  // namespace fd::config

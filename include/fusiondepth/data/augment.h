@@ -33,6 +33,7 @@ using Rng = core::Rng;
 struct AugmentedBatch {
   Batch batch;                        // flipped where chosen: original colours (for the loss)
   std::vector<torch::Tensor> inputs;  // per frame id: jittered images (for the networks)
+  std::vector<bool> flipped;          // per sample: mirrored horizontally
 };
 
 // Applies flips and colour jitter per sample. Deterministic given the Rng state.

@@ -14,6 +14,8 @@ struct EvalOptions {
   std::string median_scaling = "auto";
   // Multi-view stage: fraction of pixels kept when ranking by the predicted uncertainty.
   double coverage = 0.5;
+  // Evaluate every n-th test frame (1 = all; fused evaluation and fused inference).
+  int frame_stride = 1;
 
   void Check() const;
 };

@@ -1,0 +1,163 @@
+// The fusion stage's costs per frame (medians over repetitions, one process, one table):
+//   - consistency check of the four view sets + the four Bayesian filter updates of one frame,
+//     excluding the MVSNet, against the time to read and write the tensors involved (a copy of
+//     the same bytes: the memory-bound floor; DESIGN.md's target is within 2x of it);
+//   - one Cascade MVSNet forward (reference + 2 sources): time and peak resident-memory growth;
+//   - the whole fused inference of one frame (DepthNet + 12 MVSNet runs + check + filter).
+// At 96x320 and 192x640, untrained weights (timings do not depend on them).
+//   bench_fusion [--reps N] [--threads T] [--no-full]
+#include <torch/torch.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <cstdlib>
+#include <fstream>
+#include <string>
+#include <vector>
+
+#include "fusiondepth/core/runtime.h"
+#include "fusiondepth/fusion/fusion.h"
+#include "fusiondepth/geometry/se3.h"
+#include "fusiondepth/nets/cas_mvsnet.h"
+#include "fusiondepth/nets/depth_net.h"
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+double median(std::vector<double> v) {
+  std::sort(v.begin(), v.end());
+  return v[v.size() / 2];
+}
+
+template <typename F>
+double time_median(int reps, F&& fn) {
+  fn();  // warm-up
+  std::vector<double> t;
+  for (int i = 0; i < reps; ++i) {
+    const auto t0 = Clock::now();
+    fn();
+    t.push_back(std::chrono::duration<double>(Clock::now() - t0).count());
+  }
+  return median(t);
+}
+
+// Resident memory (kB) from /proc/self/status: "VmRSS" or "VmHWM".
+long status_kb(const std::string& key) {
+  std::ifstream in("/proc/self/status");
+  std::string line;
+  while (std::getline(in, line)) {
+    if (line.rfind(key + ":", 0) == 0) return std::atol(line.c_str() + key.size() + 1);
+  }
+  return -1;
+}
+
+void reset_peak() {  // Linux >= 4.0: "5" resets VmHWM to the current RSS
+  std::ofstream("/proc/self/clear_refs") << "5";
+}
+
+// A batch of one frame with the view-set offsets: a driving-like forward motion of 1 m per frame
+// and random images.
+fd::data::Batch make_batch(int64_t h, int64_t w) {
+  fd::data::Batch b;
+  b.frame_ids = {0, -1, 1, -2, 2};
+  auto K = torch::eye(4).unsqueeze(0);
+  K[0][0][0] = 0.58 * w;
+  K[0][1][1] = 1.92 * h;
+  K[0][0][2] = 0.5 * w;
+  K[0][1][2] = 0.5 * h;
+  b.K = K;
+  b.inv_K = torch::inverse(K);
+  for (int f : b.frame_ids) {
+    b.images.push_back(torch::rand({1, 3, h, w}));
+    auto pose = torch::eye(4, torch::kFloat64).unsqueeze(0);
+    pose[0][2][3] = static_cast<double>(f);
+    pose[0][0][3] = 0.05 * f;
+    b.poses.push_back(pose);
+  }
+  b.sequences = {"00"};
+  b.frames = {10};
+  return b;
+}
+
+// A plausible depth map: a ground plane below the horizon, a 30 m wall above, some noise.
+torch::Tensor scene_depth(int64_t h, int64_t w, double shift) {
+  auto v = torch::arange(h, torch::kFloat32).view({1, 1, h, 1}).expand({1, 1, h, w});
+  auto ground = 1.65 * 1.92 * h / (v - 0.5 * h + 0.5).clamp_min(0.5);
+  auto d = torch::minimum(ground, torch::full_like(ground, 30.0)) - shift;
+  return (d * (1 + 0.0005 * torch::randn_like(d))).clamp_min(1.0);
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  int reps = 5, threads = 0;
+  bool full = true;
+  for (int i = 1; i < argc; ++i) {
+    const std::string k = argv[i];
+    if (k == "--reps" && i + 1 < argc) reps = std::atoi(argv[++i]);
+    else if (k == "--threads" && i + 1 < argc) threads = std::atoi(argv[++i]);
+    else if (k == "--no-full") full = false;
+  }
+  const int n_threads = fd::core::set_num_threads(threads);
+  torch::NoGradGuard no_grad;
+  torch::manual_seed(0);
+  std::printf("bench_fusion: %d threads, medians of %d repetitions\n", n_threads, reps);
+  fd::fusion::FusionOptions fo;
+  fo.consistency.max_relative_depth_error = 0.01;
+  const auto runs = fd::fusion::schedule_runs(fo.view_sets);
+  for (auto [h, w] : std::vector<std::pair<int64_t, int64_t>>{{96, 320}, {192, 640}}) {
+    const auto batch = make_batch(h, w);
+    std::vector<torch::Tensor> depths;
+    for (const auto& run : runs) depths.push_back(scene_depth(h, w, 0.0 * run.ref));
+    const auto mono = scene_depth(h, w, 0) * 1.1;
+    const auto mono_std = torch::full_like(mono, 0.01);
+    int64_t inliers = 0;
+    const double t_fusion = time_median(reps, [&] {
+      const auto obs = fd::fusion::observe(batch, runs, depths, fo);
+      const auto r = fd::fusion::fuse(mono, mono_std, obs, fo.filter, false);
+      inliers = 0;
+      for (auto n : r.inliers) inliers += n;
+    });
+    // The memory-bound floor: read the 12 MVS depths, the prior and its std, write the six state
+    // maps, the depth, sigma and the refined mask (22 maps of h*w floats).
+    auto in = torch::cat({torch::cat(depths, 1), mono, mono_std}, 1);
+    auto out = torch::empty({1, 8, h, w});
+    const double t_copy = time_median(reps, [&] {
+      out.copy_(in.narrow(1, 0, 8));
+      out.add_(in.narrow(1, 8, 6).sum(1, true));
+    });
+    const double mb = 22.0 * static_cast<double>(h * w) * 4 / 1e6;
+    std::printf("consistency check + %zu filter updates, %lldx%lld (no MVSNet): %.2f ms (%lld inlier obs); "
+                "read+write %.1f MB: %.3f ms; ratio %.1fx (target <= 2x)\n",
+                fo.view_sets.size(), static_cast<long long>(h), static_cast<long long>(w), 1e3 * t_fusion,
+                static_cast<long long>(inliers), mb, 1e3 * t_copy, t_fusion / t_copy);
+
+    fd::nets::CascadeMvsOptions mo;
+    fd::nets::CascadeMvsNet mvs(mo);
+    mvs->eval();
+    std::vector<torch::Tensor> src{batch.image(-1), batch.image(1)};
+    std::vector<torch::Tensor> pose{batch.src_from_tgt(-1), batch.src_from_tgt(1)};
+    mvs->forward(batch.image(0), src, batch.K, pose);
+    const long rss0 = status_kb("VmRSS");
+    reset_peak();
+    const double t_mvs = time_median(reps, [&] { mvs->forward(batch.image(0), src, batch.K, pose); });
+    const long peak = status_kb("VmHWM") - rss0;
+    std::printf("MVSNet forward (ref + 2 sources, [48,32,8] hypotheses), %lldx%lld: %.1f ms; peak RSS growth %.1f MB\n",
+                static_cast<long long>(h), static_cast<long long>(w), 1e3 * t_mvs, peak / 1024.0);
+    if (!full) continue;
+    fd::nets::DepthNet depth{fd::nets::DepthNetOptions{}};
+    depth->eval();
+    const double t_full = time_median(std::max(1, reps / 2), [&] {
+      const auto o = depth->forward(batch.image(0));
+      const auto d0 = fd::nets::disp_to_depth(o.disp[0], 0.1, 100);
+      const auto obs = fd::fusion::mvs_observations(*mvs, batch, fo);
+      fd::fusion::fuse(d0, torch::exp(0.5 * o.log_var[0]), obs, fo.filter, false);
+    });
+    std::printf("fused inference per frame (DepthNet + %zu MVSNet runs + check + filter), %lldx%lld: %.0f ms "
+                "(%.1fx one MVSNet forward)\n",
+                runs.size(), static_cast<long long>(h), static_cast<long long>(w), 1e3 * t_full, t_full / t_mvs);
+  }
+  return 0;
+}

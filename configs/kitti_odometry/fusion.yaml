@@ -1,0 +1,77 @@
+# Stage 2 with the paper's settings: online fusion retraining on KITTI odometry 00-08 (192x640,
+# batch 12, lr 1e-4), PoseNet for L_mono (the monocular depth is aligned to the MVS depths by the
+# per-image median ratio before the filter), the frozen self-supervised MVSNet with GT poses,
+# view sets {t-1,t+1}, {t-2,t+1}, {t-1,t+2}, {t-2,t+2}, e1 = 1 px, e2 = 0.001, a0 = b0 = 10.
+# The observation cache holds ~6 MB per training frame at 192x640 (~210 GB for 00-08): set
+# fusion.cache_observations=false to recompute them every step, as the paper's online training.
+data:
+  root: data/kitti_odometry
+  height: 192
+  width: 640
+  train_sequences: ["00", "01", "02", "03", "04", "05", "06", "07", "08"]
+  test_sequences: ["09", "10"]
+  frame_ids: [0, -1, 1, -2, 2]
+  intrinsics: calib
+  num_workers: 8
+  augment:
+    jitter_probability: 0.5
+    flip_probability: 0.5
+model:
+  depth:
+    num_layers: 18
+    min_depth: 0.1
+    max_depth: 100.0
+    init_depth: 0.0
+    uncertainty: true
+    weights: ""
+  pose:
+    source: posenet
+    num_layers: 18
+  mvs:
+    num_depths: [48, 32, 8]
+    interval_ratios: [4, 2, 1]
+    depth_min: 1.0
+    depth_max: 100.0
+    sampling: inverse
+    base_channels: 8
+    uncertainty: true
+loss:
+  alpha: 0.85
+  smoothness: 0.001
+  automask: true
+fusion:
+  view_sets: [[-1, 1], [-2, 1], [-1, 2], [-2, 2]]
+  mono_frame_ids: [-1, 1]
+  align_scale: auto
+  mvs_batch: 12
+  nll_weight: 1.0
+  depth_checkpoint: runs/kitti/mono/last.pt
+  mvs_checkpoint: runs/kitti/mvs/last.pt
+  cache_observations: false
+  consistency:
+    max_reprojection_error: 1.0
+    max_relative_depth_error: 0.001
+    min_consistent_views: 1
+    pixel_noise: 1.0
+  filter:
+    a0: 10.0
+    b0: 10.0
+    min_inv_depth: 0.000001
+    outlier_range_sigmas: 1.0
+    min_sigma: 0.000001
+train:
+  out_dir: runs/kitti/fusion
+  batch_size: 12
+  epochs: 5
+  num_steps: 0
+  lr: 0.0001
+  lr_decay_at: 0.75
+  lr_decay_factor: 0.1
+  checkpoint_every: 2000
+  val_every: 0
+  seed: 0
+  threads: 0
+  device: auto
+eval:
+  max_depth: 80.0
+  median_scaling: auto

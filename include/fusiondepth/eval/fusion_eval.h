@@ -1,0 +1,74 @@
+// Test-time fusion (the paper's Table 1 "FusionDepth" rows): DepthNet depth and uncertainty,
+// refined by the MVS observations of the view sets through the consistency check and the
+// Bayesian filter; the DepthNet alone and the MVSNet alone from the same pass; sparsification
+// curves and AUSE of the uncertainty before and after the refinement (paper Fig. 5).
+#pragma once
+
+#include <cstdint>
+#include <string>
+
+#include "fusiondepth/data/options.h"
+#include "fusiondepth/eval/evaluate.h"
+#include "fusiondepth/eval/groups.h"
+#include "fusiondepth/eval/options.h"
+#include "fusiondepth/eval/sparsification.h"
+#include "fusiondepth/fusion/options.h"
+#include "fusiondepth/nets/options.h"
+
+namespace fd::eval {
+
+struct FusedEvalOptions {
+  data::DatasetOptions data;      // test_sequences; frame_ids must hold the view-set offsets
+  nets::DepthNetOptions depth;    // with the uncertainty head
+  nets::CascadeMvsOptions mvs;
+  fusion::FusionOptions fusion;
+  EvalOptions eval;
+  std::string pose_source = "gt";  // decides scale alignment (fusion.align_scale = auto) and
+                                   // median scaling (eval.median_scaling = auto)
+  std::string depth_checkpoint;   // DepthNet weights ("depth" module): train_fusion's or train_mono's
+  std::string mvs_checkpoint;     // MVSNet weights ("mvs" module)
+  std::string device = "auto";
+  std::string out_dir;            // frames.csv, previews, sparsification plots ("" = none)
+  int previews = 4;
+
+  bool align_scale() const;
+  bool median_scaling() const;
+};
+
+struct FusedEvalResult {
+  EvaluationResult fused;         // refined depth 1/mu
+  DepthErrors mono;               // the DepthNet alone (same checkpoint, same frames)
+  DepthErrors mvs;                // the MVSNet alone: reference t with the first view set
+  // On the refined pixels only (at least one inlier observation): where the fusion acts.
+  DepthErrors fused_refined, mono_refined, mvs_refined;
+  GroupErrors groups;             // fused, per label group (synthetic data)
+  GroupErrors mono_groups;
+  SparsificationCurves before;    // DepthNet depth ranked by its relative uncertainty sigma0/mu0
+  SparsificationCurves after;     // refined depth ranked by sigma/mu
+  double inliers_per_frame = 0;   // inlier observations per frame, summed over the view sets
+  double refined_fraction = 0;    // fraction of pixels with at least one inlier observation
+  double mean_scale = 1;          // mean scale-alignment factor (1 without alignment)
+  bool aligned = false;
+  bool median_scaling = false;
+  double seconds_mvs = 0, seconds_fusion = 0, seconds_mono = 0;  // per frame
+};
+
+FusedEvalResult evaluate_fused(const FusedEvalOptions& options);
+
+// JSON of a fused evaluation: errors_json of the fused depth plus "inliers_per_frame",
+// "refined_fraction", "on_refined": {"fused","mono","mvs"}, "scale_aligned", "mean_scale", "mono", "mvs", "groups", "mono_groups",
+// "ause_before", "ause_after", "sparsification": {"before":..,"after":..}, "seconds_per_frame".
+std::string fused_json(const FusedEvalResult& result);
+
+struct FusedInferOptions {
+  FusedEvalOptions eval;          // data.root/test_sequences name the sequence(s)
+  bool ply = false;               // write out_dir/fused_points.ply (world frame, coloured)
+  int ply_stride = 1;             // every n-th frame into the cloud
+};
+
+// Fused depth of every frame of the sequences (with poses) into out_dir/SS/NNNNNN.png (16-bit)
+// plus previews, and with ply the consistency-filtered refined points of all frames as one
+// point cloud. Returns the number of frames.
+int64_t infer_fused(const std::string& out_dir, const FusedInferOptions& options);
+
+}  // namespace fd::eval

@@ -1,0 +1,78 @@
+// The fusion schedule (paper Fig. 2, Alg. 1): for each source-view set S of the target t, the
+// MVSNet runs with t as the reference (sources S) and with each s in S as the reference (sources
+// {t} and the rest of S); the consistency check turns them into one observation of t, and the
+// Bayesian filter, initialised from the DepthNet, takes the observations one view set at a time.
+#pragma once
+
+#include <torch/types.h>
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "fusiondepth/data/sample.h"
+#include "fusiondepth/fusion/consistency.h"
+#include "fusiondepth/fusion/depth_filter.h"
+#include "fusiondepth/fusion/options.h"
+
+namespace fd::nets {
+class CascadeMvsNetImpl;
+}
+
+namespace fd::fusion {
+
+// One MVSNet run: reference frame offset and its source offsets (sorted: the cost volume's
+// variance does not depend on their order).
+struct MvsRun {
+  int ref = 0;
+  std::vector<int> sources;
+  bool operator<(const MvsRun& o) const { return ref != o.ref ? ref < o.ref : sources < o.sources; }
+  bool operator==(const MvsRun& o) const { return ref == o.ref && sources == o.sources; }
+};
+
+// The distinct runs the view sets need, each once (a run shared by several view sets is computed
+// once). The paper's four sets of two views need 12 runs.
+std::vector<MvsRun> schedule_runs(const std::vector<std::vector<int>>& view_sets);
+
+// Index of `run` in `runs`; throws when absent.
+size_t run_index(const std::vector<MvsRun>& runs, const MvsRun& run);
+
+// Final-stage MVS depth [B,1,H,W] of every run for every sample of the batch (no gradient). The
+// batch needs every offset of the runs among its frame_ids, and poses. Runs of all samples are
+// stacked into forwards of at most max_batch.
+std::vector<torch::Tensor> run_mvs(nets::CascadeMvsNetImpl& net, const data::Batch& batch,
+                                   const std::vector<MvsRun>& runs, int max_batch);
+
+// One observation per view set (in the order of options.view_sets) from the runs' depths.
+std::vector<Observation> observe(const data::Batch& batch, const std::vector<MvsRun>& runs,
+                                 const std::vector<torch::Tensor>& run_depths, const FusionOptions& options);
+
+// run_mvs + observe.
+std::vector<Observation> mvs_observations(nets::CascadeMvsNetImpl& net, const data::Batch& batch,
+                                          const FusionOptions& options);
+
+struct FusionResult {
+  DepthFilterState state;
+  torch::Tensor depth;        // [B,1,H,W] refined depth 1/mu (metres)
+  torch::Tensor sigma;        // [B,1,H,W] refined inverse-depth standard deviation sqrt(sigma2)
+  torch::Tensor prior_depth;  // [B,1,H,W] the (scale-aligned) monocular depth the filter started from
+  torch::Tensor prior_sigma;  // [B,1,H,W] its inverse-depth standard deviation
+  torch::Tensor num_updates;  // [B,1,H,W] int64: observations the filter took
+  torch::Tensor refined;      // [B,1,H,W] bool: num_updates > 0
+  torch::Tensor scale;        // [B] factor applied to the monocular depth (1 without alignment)
+  std::vector<int64_t> inliers;  // per view set: inlier observations over the batch
+};
+
+// Filters the monocular depth [B,1,H,W] (metres) and its inverse-depth standard deviation with
+// the observations in order. With align_scale the monocular depth (and its std) is first scaled
+// per image by median(D_mvs / D_mono) over the pixels that have an observation (images without
+// any keep scale 1).
+FusionResult fuse(const torch::Tensor& mono_depth, const torch::Tensor& mono_inv_std,
+                  const std::vector<Observation>& observations, const DepthFilterOptions& options,
+                  bool align_scale);
+
+// Stacks observations into [B, 3*V, H, W] (x, tau2, valid per view set) for storage, and back.
+torch::Tensor pack_observations(const std::vector<Observation>& observations);
+std::vector<Observation> unpack_observations(const torch::Tensor& packed);
+
+}  // namespace fd::fusion

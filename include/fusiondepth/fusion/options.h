@@ -1,0 +1,69 @@
+// Options of the fusion stage (the `fusion` config section): the multi-view consistency check,
+// the Bayesian depth filter and the schedule of source-view sets.
+#pragma once
+
+#include <string>
+#include <vector>
+
+namespace fd::fusion {
+
+struct ConsistencyOptions {
+  // e1: a pixel of the target agrees with source view s when the round trip t -> s -> t lands
+  // within this many pixels of where it started (paper: 1).
+  double max_reprojection_error = 1.0;
+  // e2: ... and the depth of source s reprojected into t differs from the target's by less than
+  // this fraction of the target's depth (paper: 0.001; CasMVSNet's filter: 0.01).
+  double max_relative_depth_error = 0.001;
+  // An observation needs at least this many agreeing source views of its view set.
+  int min_consistent_views = 1;
+  // SVO's matching error (pixels) behind the observation's variance tau^2 (see consistency.h).
+  double pixel_noise = 1.0;
+
+  void Check() const;
+};
+
+struct DepthFilterOptions {
+  // Beta prior on the inlier ratio (SVO: a = b = 10).
+  double a0 = 10.0;
+  double b0 = 10.0;
+  // Lower bound of the outlier range z_min (inverse depth, 1/m; paper eq. 11: 1e-6).
+  double min_inv_depth = 1e-6;
+  // Half-width of the uniform outlier range in prior standard deviations: z_max = mu0 + k sigma0,
+  // z_min = max(mu0 - k sigma0, min_inv_depth) (paper eq. 11: k = 1).
+  double outlier_range_sigmas = 1.0;
+  // Smallest prior standard deviation (inverse depth, 1/m): keeps a collapsed head from freezing
+  // the prior.
+  double min_sigma = 1e-6;
+
+  void Check() const;
+};
+
+struct FusionOptions {
+  // Source-view sets as frame offsets from the target, one filter update each, in this order
+  // (paper: {t-1,t+1}, {t-2,t+1}, {t-1,t+2}, {t-2,t+2}). data.frame_ids must contain them all.
+  std::vector<std::vector<int>> view_sets = {{-1, 1}, {-2, 1}, {-1, 2}, {-2, 2}};
+  ConsistencyOptions consistency;
+  DepthFilterOptions filter;
+  // Align the monocular depth to the inlier MVS depths by the per-image median ratio before the
+  // filter starts: "auto" (when the depth is up to scale: model.pose.source = posenet), "true",
+  // "false".
+  std::string align_scale = "auto";
+  // Most MVSNet runs per forward (one run = one reference view with its sources for one frame).
+  int mvs_batch = 12;
+  // train_fusion: weight of the NLL term (paper eq. 12: 1).
+  double nll_weight = 1.0;
+  // train_fusion: the pretrained DepthNet (train_mono's last.pt) and the frozen MVSNet
+  // (train_mvs's last.pt).
+  std::string depth_checkpoint;
+  std::string mvs_checkpoint;
+  // train_fusion: keep the MVS observations of the training frames in out_dir/observations
+  // (the MVSNet is frozen and sees un-augmented images, so they never change; a resumed run
+  // reuses them).
+  bool cache_observations = true;
+
+  void Check() const;
+  // Every frame offset the view sets use (sorted, without 0).
+  std::vector<int> offsets() const;
+};
+
+}  // namespace fd::fusion

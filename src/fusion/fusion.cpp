@@ -1,0 +1,195 @@
+#include "fusiondepth/fusion/fusion.h"
+
+#include <torch/torch.h>
+
+#include <algorithm>
+#include <map>
+#include <set>
+
+#include "fusiondepth/core/check.h"
+#include "fusiondepth/geometry/se3.h"
+#include "fusiondepth/nets/cas_mvsnet.h"
+
+namespace fd::fusion {
+
+namespace {
+
+std::vector<int> without(std::vector<int> set, int offset) {
+  set.erase(std::remove(set.begin(), set.end(), offset), set.end());
+  return set;
+}
+
+MvsRun make_run(int ref, std::vector<int> sources) {
+  std::sort(sources.begin(), sources.end());
+  return MvsRun{ref, std::move(sources)};
+}
+
+// The runs of one view set: (0; S) first, then (s; {0} + S \ {s}) per s in the set's order.
+std::vector<MvsRun> set_runs(const std::vector<int>& set) {
+  std::vector<MvsRun> runs{make_run(0, set)};
+  for (int s : set) {
+    auto others = without(set, s);
+    others.push_back(0);
+    runs.push_back(make_run(s, others));
+  }
+  return runs;
+}
+
+}  // namespace
+
+std::vector<MvsRun> schedule_runs(const std::vector<std::vector<int>>& view_sets) {
+  std::vector<MvsRun> runs;
+  for (const auto& set : view_sets) {
+    for (auto& run : set_runs(set)) {
+      if (std::find(runs.begin(), runs.end(), run) == runs.end()) runs.push_back(run);
+    }
+  }
+  return runs;
+}
+
+size_t run_index(const std::vector<MvsRun>& runs, const MvsRun& run) {
+  const auto it = std::find(runs.begin(), runs.end(), run);
+  FD_CHECK(it != runs.end(), "run_index: the schedule has no MVS run with reference ", run.ref);
+  return static_cast<size_t>(it - runs.begin());
+}
+
+std::vector<torch::Tensor> run_mvs(nets::CascadeMvsNetImpl& net, const data::Batch& batch,
+                                   const std::vector<MvsRun>& runs, int max_batch) {
+  FD_CHECK_ARG(max_batch >= 1, "run_mvs: max_batch must be >= 1");
+  FD_CHECK_ARG(!batch.poses.empty(), "the fusion needs poses: the dataset has no poses file");
+  torch::NoGradGuard no_grad;
+  const int64_t b = batch.size();
+  std::vector<torch::Tensor> depths(runs.size());
+  // Runs with the same number of sources share forwards; each forward stacks (run, sample) pairs.
+  std::map<size_t, std::vector<size_t>> by_count;
+  for (size_t r = 0; r < runs.size(); ++r) by_count[runs[r].sources.size()].push_back(r);
+  for (const auto& [count, ids] : by_count) {
+    std::vector<torch::Tensor> refs, Ks;
+    std::vector<std::vector<torch::Tensor>> srcs(count), poses(count);
+    for (size_t r : ids) {
+      const auto& run = runs[r];
+      refs.push_back(batch.image(run.ref));
+      Ks.push_back(batch.K);
+      const auto& world_from_ref = batch.poses[batch.slot(run.ref)];
+      for (size_t i = 0; i < count; ++i) {
+        srcs[i].push_back(batch.image(run.sources[i]));
+        poses[i].push_back(geometry::relative_pose(batch.poses[batch.slot(run.sources[i])], world_from_ref)
+                               .to(torch::kFloat32));
+      }
+    }
+    const auto ref_all = torch::cat(refs, 0);
+    const auto K_all = torch::cat(Ks, 0);
+    std::vector<torch::Tensor> src_all, pose_all;
+    for (size_t i = 0; i < count; ++i) {
+      src_all.push_back(torch::cat(srcs[i], 0));
+      pose_all.push_back(torch::cat(poses[i], 0));
+    }
+    const int64_t n = ref_all.size(0);
+    std::vector<torch::Tensor> out;
+    for (int64_t start = 0; start < n; start += max_batch) {
+      const int64_t len = std::min<int64_t>(max_batch, n - start);
+      std::vector<torch::Tensor> s, p;
+      for (size_t i = 0; i < count; ++i) {
+        s.push_back(src_all[i].narrow(0, start, len));
+        p.push_back(pose_all[i].narrow(0, start, len));
+      }
+      out.push_back(net.forward(ref_all.narrow(0, start, len), s, K_all.narrow(0, start, len), p).stages.back().depth);
+    }
+    const auto all = torch::cat(out, 0);
+    for (size_t k = 0; k < ids.size(); ++k) depths[ids[k]] = all.narrow(0, static_cast<int64_t>(k) * b, b);
+  }
+  return depths;
+}
+
+std::vector<Observation> observe(const data::Batch& batch, const std::vector<MvsRun>& runs,
+                                 const std::vector<torch::Tensor>& run_depths, const FusionOptions& options) {
+  FD_CHECK_ARG(run_depths.size() == runs.size(), "observe: ", runs.size(), " runs but ", run_depths.size(), " depths");
+  std::vector<Observation> out;
+  const auto& world_from_t = batch.poses[batch.slot(0)];
+  for (const auto& set : options.view_sets) {
+    const auto& depth_t = run_depths[run_index(runs, make_run(0, set))];
+    std::vector<torch::Tensor> depth_s, s_from_t;
+    for (int s : set) {
+      auto others = without(set, s);
+      others.push_back(0);
+      depth_s.push_back(run_depths[run_index(runs, make_run(s, others))]);
+      s_from_t.push_back(geometry::relative_pose(batch.poses[batch.slot(s)], world_from_t).to(torch::kFloat32));
+    }
+    out.push_back(check_consistency(depth_t, depth_s, batch.K, batch.inv_K, s_from_t, options.consistency));
+  }
+  return out;
+}
+
+std::vector<Observation> mvs_observations(nets::CascadeMvsNetImpl& net, const data::Batch& batch,
+                                          const FusionOptions& options) {
+  const auto runs = schedule_runs(options.view_sets);
+  return observe(batch, runs, run_mvs(net, batch, runs, options.mvs_batch), options);
+}
+
+FusionResult fuse(const torch::Tensor& mono_depth, const torch::Tensor& mono_inv_std,
+                  const std::vector<Observation>& observations, const DepthFilterOptions& options,
+                  bool align_scale) {
+  torch::NoGradGuard no_grad;
+  FD_CHECK_ARG(mono_depth.defined() && mono_depth.dim() == 4 && mono_depth.size(1) == 1,
+               "fuse: mono_depth must be [B,1,H,W]");
+  const int64_t b = mono_depth.size(0);
+  FusionResult r;
+  r.scale = torch::ones({b}, mono_depth.options());
+  if (align_scale) {
+    // Per image: median of D_mvs / D_mono = (1/x) / D_mono over every observation.
+    for (int64_t i = 0; i < b; ++i) {
+      std::vector<torch::Tensor> ratios;
+      for (const auto& o : observations) {
+        const auto v = o.valid[i];
+        if (!v.any().item<bool>()) continue;
+        ratios.push_back((1.0 / o.inv_depth[i].masked_select(v)) / mono_depth[i].masked_select(v));
+      }
+      if (ratios.empty()) continue;
+      auto all = std::get<0>(torch::cat(ratios).sort());
+      const int64_t n = all.size(0);
+      const double med = n % 2 ? all[n / 2].item<double>()
+                               : 0.5 * (all[n / 2 - 1].item<double>() + all[n / 2].item<double>());
+      r.scale[i] = med;
+    }
+  }
+  const auto s = r.scale.view({b, 1, 1, 1});
+  r.prior_depth = mono_depth * s;
+  r.prior_sigma = mono_inv_std / s;
+  r.state = init_depth_filter(r.prior_depth, r.prior_sigma, options);
+  r.num_updates = torch::zeros_like(mono_depth, mono_depth.options().dtype(torch::kLong));
+  for (const auto& o : observations) {
+    const auto updated = update_depth_filter_masked(r.state, o.inv_depth, o.tau2, o.valid);
+    r.num_updates = r.num_updates + updated.to(torch::kLong);
+    r.inliers.push_back(o.valid.sum().item<int64_t>());
+  }
+  r.refined = r.num_updates > 0;
+  r.depth = 1.0 / r.state.mu.clamp_min(options.min_inv_depth);
+  r.sigma = r.state.sigma2.sqrt();
+  return r;
+}
+
+torch::Tensor pack_observations(const std::vector<Observation>& observations) {
+  std::vector<torch::Tensor> parts;
+  for (const auto& o : observations) {
+    parts.push_back(o.inv_depth);
+    parts.push_back(o.tau2);
+    parts.push_back(o.valid.to(o.inv_depth.dtype()));
+  }
+  return torch::cat(parts, 1);
+}
+
+std::vector<Observation> unpack_observations(const torch::Tensor& packed) {
+  FD_CHECK_ARG(packed.dim() == 4 && packed.size(1) % 3 == 0, "unpack_observations: expected [B,3V,H,W], got ",
+               packed.sizes());
+  std::vector<Observation> out;
+  for (int64_t v = 0; v < packed.size(1) / 3; ++v) {
+    Observation o;
+    o.inv_depth = packed.slice(1, 3 * v, 3 * v + 1);
+    o.tau2 = packed.slice(1, 3 * v + 1, 3 * v + 2);
+    o.valid = packed.slice(1, 3 * v + 2, 3 * v + 3) > 0.5;
+    out.push_back(o);
+  }
+  return out;
+}
+
+}  // namespace fd::fusion

@@ -1,0 +1,55 @@
+#include "fusiondepth/fusion/options.h"
+
+#include <algorithm>
+#include <cmath>
+#include <set>
+
+#include "fusiondepth/core/check.h"
+
+namespace fd::fusion {
+
+void ConsistencyOptions::Check() const {
+  FD_CHECK_ARG(max_reprojection_error > 0 && std::isfinite(max_reprojection_error),
+               "fusion.consistency.max_reprojection_error must be > 0, got ", max_reprojection_error);
+  FD_CHECK_ARG(max_relative_depth_error > 0 && std::isfinite(max_relative_depth_error),
+               "fusion.consistency.max_relative_depth_error must be > 0, got ", max_relative_depth_error);
+  FD_CHECK_ARG(min_consistent_views >= 1, "fusion.consistency.min_consistent_views must be >= 1, got ",
+               min_consistent_views);
+  FD_CHECK_ARG(pixel_noise > 0 && std::isfinite(pixel_noise), "fusion.consistency.pixel_noise must be > 0, got ",
+               pixel_noise);
+}
+
+void DepthFilterOptions::Check() const {
+  FD_CHECK_ARG(a0 > 0 && b0 > 0, "fusion.filter.a0 and fusion.filter.b0 must be > 0, got ", a0, ", ", b0);
+  FD_CHECK_ARG(min_inv_depth > 0, "fusion.filter.min_inv_depth must be > 0, got ", min_inv_depth);
+  FD_CHECK_ARG(outlier_range_sigmas > 0, "fusion.filter.outlier_range_sigmas must be > 0, got ",
+               outlier_range_sigmas);
+  FD_CHECK_ARG(min_sigma > 0, "fusion.filter.min_sigma must be > 0, got ", min_sigma);
+}
+
+void FusionOptions::Check() const {
+  consistency.Check();
+  filter.Check();
+  FD_CHECK_ARG(!view_sets.empty(), "fusion.view_sets must not be empty");
+  for (size_t i = 0; i < view_sets.size(); ++i) {
+    const auto& set = view_sets[i];
+    FD_CHECK_ARG(!set.empty(), "fusion.view_sets[", i, "] is empty");
+    std::set<int> unique(set.begin(), set.end());
+    FD_CHECK_ARG(unique.size() == set.size() && unique.count(0) == 0,
+                 "fusion.view_sets[", i, "] must hold distinct non-zero frame offsets");
+    FD_CHECK_ARG(static_cast<int>(set.size()) >= consistency.min_consistent_views,
+                 "fusion.view_sets[", i, "] has fewer views than fusion.consistency.min_consistent_views");
+  }
+  FD_CHECK_ARG(align_scale == "auto" || align_scale == "true" || align_scale == "false",
+               "fusion.align_scale must be auto, true or false, got '", align_scale, "'");
+  FD_CHECK_ARG(mvs_batch >= 1, "fusion.mvs_batch must be >= 1, got ", mvs_batch);
+  FD_CHECK_ARG(nll_weight >= 0 && std::isfinite(nll_weight), "fusion.nll_weight must be >= 0, got ", nll_weight);
+}
+
+std::vector<int> FusionOptions::offsets() const {
+  std::set<int> all;
+  for (const auto& set : view_sets) all.insert(set.begin(), set.end());
+  return {all.begin(), all.end()};
+}
+
+}  // namespace fd::fusion

@@ -1,0 +1,300 @@
+#include "fusiondepth/train/fusion_trainer.h"
+
+#include <torch/torch.h>
+
+#include <algorithm>
+#include <filesystem>
+#include <fstream>
+#include <iterator>
+#include <memory>
+#include <set>
+#include <sstream>
+
+#include "fusiondepth/core/check.h"
+#include "fusiondepth/core/runtime.h"
+#include "fusiondepth/data/kitti_odometry.h"
+#include "fusiondepth/fusion/fusion.h"
+#include "fusiondepth/io/text.h"
+#include "fusiondepth/nets/cas_mvsnet.h"
+#include "fusiondepth/nets/depth_net.h"
+#include "fusiondepth/nets/pose_net.h"
+#include "fusiondepth/train/checkpoint.h"
+
+namespace fd::train {
+
+namespace fs = std::filesystem;
+namespace F = torch::nn::functional;
+
+void FusionTrainerOptions::Check() const {
+  data.Check();
+  augment.Check();
+  depth.Check();
+  pose_net.Check();
+  pose.Check();
+  mvs.Check();
+  loss.Check();
+  fusion.Check();
+  train.Check();
+  FD_CHECK_ARG(depth.uncertainty, "train_fusion needs the DepthNet's uncertainty head (model.depth.uncertainty: true)");
+  FD_CHECK_ARG(!mono_frame_ids.empty(), "train_fusion needs at least one L_mono source frame");
+  std::set<int> ids(data.frame_ids.begin(), data.frame_ids.end());
+  FD_CHECK_ARG(!data.frame_ids.empty() && data.frame_ids[0] == 0, "data.frame_ids must start with 0");
+  for (int f : mono_frame_ids) {
+    FD_CHECK_ARG(f != 0 && ids.count(f), "data.frame_ids must contain the L_mono source frame ", f);
+  }
+  for (int f : fusion.offsets()) {
+    FD_CHECK_ARG(ids.count(f), "data.frame_ids must contain frame offset ", f, " of fusion.view_sets");
+  }
+  FD_CHECK_ARG(!fusion.depth_checkpoint.empty(), "fusion.depth_checkpoint (train_mono's last.pt) is not set");
+  FD_CHECK_ARG(!fusion.mvs_checkpoint.empty(), "fusion.mvs_checkpoint (train_mvs's last.pt) is not set");
+}
+
+bool FusionTrainerOptions::align_scale() const {
+  if (fusion.align_scale == "auto") return pose.source != "gt";
+  return fusion.align_scale == "true";
+}
+
+namespace {
+
+// Rows `rows` of a batch.
+data::Batch select_rows(const data::Batch& batch, const std::vector<int64_t>& rows) {
+  const auto index = torch::tensor(rows, torch::kLong).to(batch.K.device());
+  data::Batch out;
+  out.frame_ids = batch.frame_ids;
+  for (const auto& t : batch.images) out.images.push_back(t.index_select(0, index));
+  for (const auto& t : batch.poses) out.poses.push_back(t.index_select(0, index));
+  out.K = batch.K.index_select(0, index);
+  out.inv_K = batch.inv_K.index_select(0, index);
+  for (int64_t r : rows) {
+    out.sequences.push_back(batch.sequences[static_cast<size_t>(r)]);
+    out.frames.push_back(batch.frames[static_cast<size_t>(r)]);
+  }
+  return out;
+}
+
+// Packed observations [1,3V,H,W] of each training frame, computed once with the frozen MVSNet.
+class ObservationStore {
+ public:
+  // `identity` names what the observations depend on (MVSNet weights, view sets, check options,
+  // resolution); a cache written under another identity is cleared.
+  ObservationStore(nets::CascadeMvsNetImpl& net, const fusion::FusionOptions& options, std::string dir,
+                   const std::string& identity)
+      : net_(net), options_(options), dir_(std::move(dir)) {
+    if (dir_.empty()) return;
+    io::create_directories(dir_);
+    const auto id_path = (fs::path(dir_) / "identity.txt").string();
+    std::string old;
+    if (fs::exists(id_path)) {
+      std::ifstream in(id_path);
+      old.assign(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
+    }
+    if (old != identity) {
+      for (const auto& e : fs::directory_iterator(dir_)) {
+        if (e.path().extension() == ".pt") fs::remove(e.path());
+      }
+      io::write_file_atomic(id_path, identity);
+    }
+  }
+
+  // [B,3V,H,W] for the (un-augmented) batch on its device.
+  torch::Tensor get(const data::Batch& batch) {
+    const int64_t b = batch.size();
+    std::vector<torch::Tensor> rows(static_cast<size_t>(b));
+    std::vector<int64_t> missing;
+    for (int64_t i = 0; i < b; ++i) {
+      rows[static_cast<size_t>(i)] = load(key(batch, i));
+      if (!rows[static_cast<size_t>(i)].defined()) missing.push_back(i);
+    }
+    if (!missing.empty()) {
+      const auto sub = select_rows(batch, missing);
+      const auto packed = fusion::pack_observations(fusion::mvs_observations(net_, sub, options_));
+      computed_ += static_cast<int64_t>(missing.size());
+      for (size_t k = 0; k < missing.size(); ++k) {
+        auto row = packed.narrow(0, static_cast<int64_t>(k), 1).contiguous();
+        store(key(batch, missing[k]), row);
+        rows[static_cast<size_t>(missing[k])] = row;
+      }
+    }
+    return torch::cat(rows, 0).to(batch.K.device());
+  }
+
+  int64_t computed() const { return computed_; }
+
+ private:
+  static std::string key(const data::Batch& batch, int64_t i) {
+    return batch.sequences[static_cast<size_t>(i)] + "_" + data::frame_name(batch.frames[static_cast<size_t>(i)]);
+  }
+
+  torch::Tensor load(const std::string& k) {
+    if (dir_.empty()) return {};
+    const auto path = (fs::path(dir_) / (k + ".pt")).string();
+    if (!fs::exists(path)) return {};
+    torch::Tensor t;
+    try {
+      torch::load(t, path);
+    } catch (const c10::Error&) {
+      return {};  // unreadable (a foreign file): recomputed and rewritten
+    }
+    return t;
+  }
+
+  void store(const std::string& k, const torch::Tensor& row) {
+    if (dir_.empty()) return;
+    std::ostringstream buffer;
+    torch::save(row.cpu(), buffer);
+    io::write_file_atomic((fs::path(dir_) / (k + ".pt")).string(), buffer.str());
+  }
+
+  nets::CascadeMvsNetImpl& net_;
+  const fusion::FusionOptions& options_;
+  std::string dir_;
+  int64_t computed_ = 0;
+};
+
+}  // namespace
+
+TrainResult train_fusion(const FusionTrainerOptions& o) {
+  o.Check();
+  core::seed_everything(o.train.seed);
+  core::set_num_threads(o.train.threads);
+  const auto device = resolve_device(o.train.device);
+
+  data::KittiReadOptions read;
+  read.require_poses = true;  // the MVSNet needs known poses
+  data::KittiOdometry dataset(o.data, o.data.train_sequences, read);
+  std::unique_ptr<data::KittiOdometry> val_dataset;
+  if (o.train.val_every > 0) {
+    val_dataset = std::make_unique<data::KittiOdometry>(o.data, o.data.test_sequences, read);
+  }
+
+  nets::DepthNetOptions depth_options = o.depth;
+  depth_options.weights.clear();  // the stage-1 checkpoint holds all weights
+  nets::DepthNet depth(depth_options);
+  nets::PoseNet pose{nullptr};
+  NamedModules stage1{{"depth", depth.get()}};
+  if (o.pose.source == "posenet") {
+    auto pn = o.pose_net;
+    pn.weights.clear();
+    pose = nets::PoseNet(pn);
+    stage1.emplace_back("pose", pose.get());
+  }
+  load_checkpoint(o.fusion.depth_checkpoint, stage1, nullptr);
+  depth->to(device);
+  if (pose) pose->to(device);
+
+  nets::CascadeMvsNet mvs(o.mvs);
+  NamedModules mvs_named{{"mvs", mvs.get()}};
+  load_checkpoint(o.fusion.mvs_checkpoint, mvs_named, nullptr);
+  mvs->to(device);
+  mvs->eval();
+  for (auto& p : mvs->parameters()) p.set_requires_grad(false);
+
+  std::ostringstream identity;
+  identity << "mvs_checkpoint " << fs::absolute(o.fusion.mvs_checkpoint).string() << " "
+           << fs::last_write_time(o.fusion.mvs_checkpoint).time_since_epoch().count() << "\nsize " << o.data.height
+           << "x" << o.data.width << "\nview_sets";
+  for (const auto& set : o.fusion.view_sets) {
+    identity << " [";
+    for (int f : set) identity << " " << f;
+    identity << " ]";
+  }
+  const auto& c = o.fusion.consistency;
+  identity.precision(17);
+  identity << "\nconsistency " << c.max_reprojection_error << " " << c.max_relative_depth_error << " "
+           << c.min_consistent_views << " " << c.pixel_noise << "\n";
+  ObservationStore store(*mvs, o.fusion,
+                         o.fusion.cache_observations ? (fs::path(o.train.out_dir) / "observations").string() : "",
+                         identity.str());
+  const bool align = o.align_scale();
+
+  TrainLoop loop;
+  loop.parameters = depth->parameters();
+  loop.modules = stage1;
+  if (pose) {
+    for (auto& p : pose->parameters()) loop.parameters.push_back(p);
+  }
+  data::Rng rng(o.train.seed ^ 0xf05e0f05e0ULL);
+  loop.name = "train_fusion";
+  loop.options = o.train;
+  loop.num_workers = o.data.num_workers;
+  loop.train_data = &dataset;
+  loop.val_data = val_dataset.get();
+  loop.rng = &rng;
+  loop.device = device;
+  loop.config_yaml = o.config_yaml;
+  loop.metric_names = {"reprojection", "automask", "nll", "refined", "inliers"};
+  loop.step = [&](const data::Batch& batch, bool training) {
+    // Observations of the un-augmented frames (the MVSNet is frozen); flipped with the sample.
+    auto packed = store.get(batch);
+    data::AugmentedBatch aug;
+    if (training) {
+      aug = data::augment(batch, o.augment, rng);
+    } else {
+      aug.batch = batch;
+      aug.inputs = batch.images;
+    }
+    if (!aug.flipped.empty()) {
+      std::vector<int64_t> rows;
+      for (size_t i = 0; i < aug.flipped.size(); ++i) {
+        if (aug.flipped[i]) rows.push_back(static_cast<int64_t>(i));
+      }
+      if (!rows.empty()) {
+        const auto index = torch::tensor(rows, torch::kLong).to(packed.device());
+        packed = packed.clone();
+        packed.index_put_({index}, packed.index({index}).flip({3}));
+      }
+    }
+    const auto& b = aug.batch;
+    const auto& target_input = aug.inputs[b.slot(0)];
+    const auto out = depth->forward(target_input);
+    losses::MonoLossInputs in;
+    in.target = b.image(0);
+    in.disp = out.disp;
+    in.K = b.K;
+    in.inv_K = b.inv_K;
+    for (int f : o.mono_frame_ids) {
+      in.sources.push_back(b.image(f));
+      in.src_from_tgt.push_back(o.pose.source == "gt" ? b.src_from_tgt(f)
+                                                      : pose->forward(target_input, aug.inputs[b.slot(f)], f));
+    }
+    const auto mono = losses::mono_loss(in, o.loss);
+
+    // The fusion, without gradients, from the network's own depth and uncertainty.
+    fusion::FusionResult fused;
+    {
+      torch::NoGradGuard no_grad;
+      const auto depth0 = nets::disp_to_depth(out.disp[0], o.depth.min_depth, o.depth.max_depth);
+      const auto std0 = torch::exp(0.5 * out.log_var[0]);
+      fused = fusion::fuse(depth0, std0, fusion::unpack_observations(packed), o.fusion.filter, align);
+    }
+    // Target inverse depth in the network's own scale (the filter ran in the MVS scale).
+    const auto target = (fused.state.mu * fused.scale.view({-1, 1, 1, 1})).detach();
+    const auto mask = fused.refined.to(target.dtype());
+    const double refined = mask.mean().item<double>();
+    const int64_t h = target.size(2), w = target.size(3);
+    torch::Tensor nll = torch::zeros({}, target.options());
+    if (refined > 0) {
+      const auto up = F::InterpolateFuncOptions().size(std::vector<int64_t>{h, w}).mode(torch::kBilinear).align_corners(false);
+      for (size_t s = 0; s < out.disp.size(); ++s) {
+        auto disp = s == 0 ? out.disp[s] : F::interpolate(out.disp[s], up);
+        auto log_var = s == 0 ? out.log_var[s] : F::interpolate(out.log_var[s], up);
+        const auto inv = nets::disp_to_inv_depth(disp, o.depth.min_depth, o.depth.max_depth);
+        // |r| / sigma + log sigma with sigma = exp(log_var / 2) (a Laplacian NLL).
+        const auto per_pixel = (target - inv).abs() * torch::exp(-0.5 * log_var) + 0.5 * log_var;
+        nll = nll + (per_pixel * mask).sum() / mask.sum();
+      }
+      nll = nll / static_cast<double>(out.disp.size());
+    }
+    StepOutput step;
+    step.loss = mono.total + o.fusion.nll_weight * nll;
+    int64_t inliers = 0;
+    for (auto n : fused.inliers) inliers += n;
+    step.metrics = {mono.reprojection.empty() ? 0.0 : mono.reprojection[0].item<double>(), mono.automask_fraction,
+                    nll.item<double>(), refined,
+                    static_cast<double>(inliers) / static_cast<double>(std::max<int64_t>(1, b.size()))};
+    return step;
+  };
+  return run_training(loop);
+}
+
+}  // namespace fd::train

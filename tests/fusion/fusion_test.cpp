@@ -1,0 +1,382 @@
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <random>
+
+#include "fusiondepth/data/synthetic.h"
+#include "fusiondepth/eval/fusion_eval.h"
+#include "fusiondepth/fusion/consistency.h"
+#include "fusiondepth/fusion/depth_filter.h"
+#include "fusiondepth/fusion/fusion.h"
+#include "fusiondepth/geometry/camera.h"
+#include "fusiondepth/train/fusion_trainer.h"
+#include "fusiondepth/train/mono_trainer.h"
+#include "fusiondepth/train/mvs_trainer.h"
+#include "test_utils.h"
+
+namespace fd::fusion {
+namespace {
+
+using fd::testing::error_of;
+using fd::testing::temp_dir;
+
+// The update exactly as REFERENCE.md writes it, one pixel, in double precision.
+struct Scalar {
+  double mu, sigma2, a, b, zmin, zmax;
+};
+Scalar scalar_update(Scalar s, double x, double tau2, bool subtract_new_mean = true) {
+  const double s2 = 1.0 / (1.0 / s.sigma2 + 1.0 / tau2);
+  const double m = s2 * (s.mu / s.sigma2 + x / tau2);
+  const double var = s.sigma2 + tau2;
+  double c1 = s.a / (s.a + s.b) * std::exp(-0.5 * (x - s.mu) * (x - s.mu) / var) / std::sqrt(2 * M_PI * var);
+  double c2 = s.b / (s.a + s.b) / (s.zmax - s.zmin);
+  const double n = c1 + c2;
+  c1 /= n;
+  c2 /= n;
+  const double ab = s.a + s.b;
+  const double f = c1 * (s.a + 1) / (ab + 1) + c2 * s.a / (ab + 1);
+  const double e = c1 * (s.a + 1) * (s.a + 2) / ((ab + 1) * (ab + 2)) + c2 * s.a * (s.a + 1) / ((ab + 1) * (ab + 2));
+  const double mu_new = c1 * m + c2 * s.mu;
+  const double sub = subtract_new_mean ? mu_new : s.mu;
+  Scalar out = s;
+  out.sigma2 = c1 * (s2 + m * m) + c2 * (s.sigma2 + s.mu * s.mu) - sub * sub;
+  out.mu = mu_new;
+  out.a = (e - f) / (f - e / f);
+  out.b = out.a * (1 - f) / f;
+  return out;
+}
+
+DepthFilterState state_of(const std::vector<Scalar>& px) {
+  auto col = [&](auto get) {
+    std::vector<float> v;
+    for (const auto& p : px) v.push_back(static_cast<float>(get(p)));
+    return torch::tensor(v).view({1, 1, 1, static_cast<int64_t>(px.size())});
+  };
+  DepthFilterState s;
+  s.mu = col([](const Scalar& p) { return p.mu; });
+  s.sigma2 = col([](const Scalar& p) { return p.sigma2; });
+  s.a = col([](const Scalar& p) { return p.a; });
+  s.b = col([](const Scalar& p) { return p.b; });
+  s.z_min = col([](const Scalar& p) { return p.zmin; });
+  s.z_max = col([](const Scalar& p) { return p.zmax; });
+  return s;
+}
+
+TEST(DepthFilter, MatchesAScalarImplementationOnRandomStates) {
+  std::mt19937 gen(7);
+  std::uniform_real_distribution<double> u(0, 1);
+  std::vector<Scalar> px;
+  std::vector<float> xs, taus;
+  for (int i = 0; i < 500; ++i) {
+    const double mu = 0.01 + 0.5 * u(gen);
+    const double sigma = mu * (0.02 + 0.3 * u(gen));
+    px.push_back({mu, sigma * sigma, 1 + 20 * u(gen), 1 + 20 * u(gen), std::max(mu - sigma, 1e-6), mu + sigma});
+    xs.push_back(static_cast<float>(mu + sigma * 3 * (u(gen) - 0.5)));
+    const double tau = mu * (0.01 + 0.2 * u(gen));
+    taus.push_back(static_cast<float>(tau * tau));
+  }
+  auto s = state_of(px);
+  const auto x = torch::tensor(xs).view_as(s.mu), tau2 = torch::tensor(taus).view_as(s.mu);
+  const auto updated = update_depth_filter_masked(s, x, tau2, torch::ones_like(x, torch::kBool));
+  EXPECT_TRUE(updated.all().item<bool>());
+  for (size_t i = 0; i < px.size(); ++i) {
+    const auto r = scalar_update(px[i], xs[i], taus[i]);
+    const auto k = static_cast<int64_t>(i);
+    EXPECT_NEAR(s.mu[0][0][0][k].item<double>(), r.mu, 1e-5 * r.mu) << i;
+    EXPECT_NEAR(s.sigma2[0][0][0][k].item<double>(), r.sigma2, 2e-3 * r.sigma2) << i;
+    EXPECT_NEAR(s.a[0][0][0][k].item<double>(), r.a, 1e-3 * r.a) << i;
+    EXPECT_NEAR(s.b[0][0][0][k].item<double>(), r.b, 1e-3 * r.b) << i;
+  }
+}
+
+TEST(DepthFilter, VarianceUpdateIsTheExactPosteriorVarianceNotPaperEq10) {
+  // Posterior of z after one observation, integrated numerically on a fine grid:
+  // p(z | x) ~ N(z; mu, sigma2) [E[rho] N(x; z, tau2) + E[1-rho] U(x)].
+  const Scalar s{0.1, 0.02 * 0.02, 10, 10, 0.08, 0.12};
+  const double x = 0.11, tau2 = 0.01 * 0.01;
+  double w = 0, m1 = 0, m2 = 0;
+  for (int i = 0; i <= 200000; ++i) {
+    const double z = -0.1 + 0.4 * i / 200000.0;
+    const double prior = std::exp(-0.5 * (z - s.mu) * (z - s.mu) / s.sigma2);
+    const double like = 0.5 * std::exp(-0.5 * (x - z) * (x - z) / tau2) / std::sqrt(2 * M_PI * tau2) +
+                        0.5 / (s.zmax - s.zmin);
+    const double p = prior * like;
+    w += p;
+    m1 += p * z;
+    m2 += p * z * z;
+  }
+  const double mean = m1 / w, var = m2 / w - mean * mean;
+  const auto svo = scalar_update(s, x, tau2, true);
+  const auto paper = scalar_update(s, x, tau2, false);
+  EXPECT_NEAR(svo.mu, mean, 1e-7);
+  EXPECT_NEAR(svo.sigma2, var, 1e-3 * var);
+  EXPECT_GT(std::abs(paper.sigma2 - var), 0.05 * var);  // eq. 10 as printed is off
+  // And the tensor filter gives the exact one.
+  auto t = state_of({s});
+  update_depth_filter(t, torch::full_like(t.mu, x), torch::full_like(t.mu, tau2), torch::ones_like(t.mu, torch::kBool));
+  EXPECT_NEAR(t.sigma2.item<double>(), var, 2e-3 * var);
+}
+
+TEST(DepthFilter, ConvergesToTheTrueInverseDepthFromNoisyInliers) {
+  const double truth = 0.1, tau = 0.005;
+  auto depth = torch::full({1, 1, 4, 8}, 1.0 / 0.11);
+  auto s = init_depth_filter(depth, torch::full_like(depth, 0.02), DepthFilterOptions());
+  EXPECT_NEAR(s.z_max.mean().item<double>(), 0.13, 1e-6);
+  EXPECT_NEAR(s.z_min.mean().item<double>(), 0.09, 1e-6);
+  torch::manual_seed(3);
+  std::vector<double> sigmas{std::sqrt(s.sigma2.mean().item<double>())};
+  for (int i = 0; i < 60; ++i) {
+    auto x = truth + tau * torch::randn_like(depth);
+    update_depth_filter(s, x, torch::full_like(depth, tau * tau), torch::ones_like(depth, torch::kBool));
+    sigmas.push_back(std::sqrt(s.sigma2.mean().item<double>()));
+  }
+  EXPECT_LT((s.mu - truth).abs().max().item<double>(), 0.003);
+  EXPECT_LT(sigmas.back(), 0.1 * sigmas.front());
+  EXPECT_LT(sigmas[30], sigmas[5]);
+  EXPECT_GT(inlier_ratio(s).mean().item<double>(), 0.6);  // consistent observations raise it
+}
+
+TEST(DepthFilter, OutliersFromTheUniformRangeLowerTheInlierRatio) {
+  auto depth = torch::full({1, 1, 16, 16}, 10.0);
+  auto s = init_depth_filter(depth, torch::full_like(depth, 0.02), DepthFilterOptions());
+  const double r0 = inlier_ratio(s).mean().item<double>();
+  EXPECT_NEAR(r0, 0.5, 1e-6);
+  torch::manual_seed(5);
+  for (int i = 0; i < 30; ++i) {
+    auto x = s.z_min + (s.z_max - s.z_min) * torch::rand_like(depth);
+    update_depth_filter(s, x, torch::full_like(depth, 1e-6), torch::ones_like(depth, torch::kBool));
+  }
+  EXPECT_LT(inlier_ratio(s).mean().item<double>(), 0.35);
+  EXPECT_NEAR(s.mu.mean().item<double>(), 0.1, 0.01);  // the mean hardly moves
+}
+
+TEST(DepthFilter, SkipsInvalidAndNonFiniteObservations) {
+  auto depth = torch::full({1, 1, 2, 2}, 5.0);
+  auto s = init_depth_filter(depth, torch::full_like(depth, 0.01), DepthFilterOptions());
+  const auto mu0 = s.mu.clone(), a0 = s.a.clone();
+  auto x = torch::tensor({0.21f, NAN, 0.19f, INFINITY}).view({1, 1, 2, 2});
+  auto valid = torch::tensor({false, true, true, true}).view({1, 1, 2, 2});
+  const auto updated = update_depth_filter_masked(s, x, torch::full_like(x, 1e-4), valid);
+  EXPECT_FALSE(updated.flatten()[0].item<bool>());  // not valid
+  EXPECT_FALSE(updated.flatten()[1].item<bool>());  // NaN
+  EXPECT_TRUE(updated.flatten()[2].item<bool>());
+  EXPECT_FALSE(updated.flatten()[3].item<bool>());  // inf
+  EXPECT_TRUE(torch::isfinite(s.mu).all().item<bool>());
+  EXPECT_EQ(s.mu.flatten()[0].item<float>(), mu0.flatten()[0].item<float>());
+  EXPECT_EQ(s.a.flatten()[1].item<float>(), a0.flatten()[1].item<float>());
+  EXPECT_NE(s.mu.flatten()[2].item<float>(), mu0.flatten()[2].item<float>());
+  EXPECT_NE(error_of([&] { update_depth_filter(s, x.view({4}), x, valid); }).find("shape"), std::string::npos);
+}
+
+torch::Tensor intrinsics(int64_t h, int64_t w) {
+  auto K = torch::eye(4).unsqueeze(0);
+  K[0][0][0] = 0.6 * w;
+  K[0][1][1] = 0.6 * w;
+  K[0][0][2] = 0.5 * w - 0.5;
+  K[0][1][2] = 0.5 * h - 0.5;
+  return K;
+}
+
+torch::Tensor translation(double x, double y, double z) {  // s_from_t for camera s at (x,y,z) in t
+  auto T = torch::eye(4).unsqueeze(0);
+  T[0][0][3] = -x;
+  T[0][1][3] = -y;
+  T[0][2][3] = -z;
+  return T;
+}
+
+TEST(Consistency, AcceptsExactDepthPairsAndRejectsPerturbedOnes) {
+  const int64_t h = 48, w = 160;
+  const auto K = intrinsics(h, w), inv_K = torch::inverse(K);
+  // A fronto-parallel wall 10 m ahead; camera s is 2 m to the right and 1 m forward, so the
+  // wall is 9 m from it everywhere.
+  const auto d_t = torch::full({1, 1, h, w}, 10.0f);
+  const auto d_s = torch::full({1, 1, h, w}, 9.0f);
+  const auto T = translation(2, 0, 1);
+  const auto pc = check_pair(d_t, d_s, K, inv_K, T);
+  const auto inner = pc.valid.sum().item<int64_t>();
+  EXPECT_GT(inner, h * w / 2);
+  EXPECT_LT(inner, h * w);  // pixels that leave the source image are not checked
+  EXPECT_LT(pc.reprojection_error.masked_select(pc.valid).max().item<double>(), 1e-3);
+  EXPECT_LT(pc.relative_depth_error.masked_select(pc.valid).max().item<double>(), 1e-5);
+  EXPECT_NEAR(pc.depth_reprojected.masked_select(pc.valid).mean().item<double>(), 10.0, 1e-4);
+  // 1 % too deep in s: the round trip misses (depth and pixel) and the paper's e2 rejects it.
+  const auto bad = check_pair(d_t, d_s * 1.01, K, inv_K, T);
+  EXPECT_GT(bad.relative_depth_error.masked_select(bad.valid).min().item<double>(), 0.005);
+  ConsistencyOptions co;  // e1 = 1 px, e2 = 0.001
+  const auto obs = check_consistency(d_t, {d_s, d_s * 1.01}, K, inv_K, {T, T}, co);
+  EXPECT_EQ(obs.num_consistent.max().item<int64_t>(), 1);
+  EXPECT_EQ(obs.valid.sum().item<int64_t>(), inner);
+  EXPECT_NEAR(obs.inv_depth.masked_select(obs.valid).mean().item<double>(), 0.1, 1e-5);
+  EXPECT_TRUE((obs.tau2.masked_select(obs.valid) > 0).all().item<bool>());
+  co.min_consistent_views = 2;
+  EXPECT_EQ(check_consistency(d_t, {d_s, d_s * 1.01}, K, inv_K, {T, T}, co).valid.sum().item<int64_t>(), 0);
+  co.min_consistent_views = 2;
+  EXPECT_EQ(check_consistency(d_t, {d_s, d_s}, K, inv_K, {T, T}, co).valid.sum().item<int64_t>(), inner);
+}
+
+TEST(Consistency, SvoVarianceMatchesStereoTriangulation) {
+  // Lateral baseline b at the principal point: inverse depth std ~ px / (f b) for a 1-px match.
+  const int64_t h = 21, w = 401;
+  const auto K = intrinsics(h, w), inv_K = torch::inverse(K);
+  const double f = K[0][0][0].item<double>(), b = 1.0;  // 48 px of disparity at 5 m
+  const auto depth = torch::full({1, 1, h, w}, 5.0);
+  const auto std = svo_inverse_depth_std(depth, inv_K, torch::tensor({{b, 0.0, 0.0}}), f, 1.0);
+  // The triangle by hand: alpha = pi/2 at the reference, beta at the other camera, law of sines.
+  const double z = 5, px = 2 * std::atan(1 / (2 * f));
+  const double beta = std::acos(b / std::sqrt(b * b + z * z)) + px;
+  const double z_plus = b * std::sin(beta) / std::sin(M_PI / 2 - beta);
+  const double tau = z_plus - z, expected = 0.5 * (1 / (z - tau) - 1 / (z + tau));
+  EXPECT_NEAR(std[0][0][h / 2][w / 2].item<double>(), expected, 1e-4 * expected);
+  EXPECT_NEAR(expected, 1.0 / (f * b), 0.1 / (f * b));  // ~ one pixel of disparity
+  // Pure forward motion: the principal point is the epipole, where triangulation fails.
+  const auto fwd = svo_inverse_depth_std(depth, inv_K, torch::tensor({{0.0, 0.0, 1.0}}), f, 1.0);
+  EXPECT_GT(fwd[0][0][h / 2][w / 2].item<double>(), 100 * fwd[0][0][0][0].item<double>());
+}
+
+TEST(FusionSchedule, PaperViewSetsNeedTwelveDistinctRunsAndSharedRunsAreReused) {
+  FusionOptions o;
+  const auto runs = schedule_runs(o.view_sets);
+  EXPECT_EQ(runs.size(), 12u);
+  for (size_t i = 0; i < runs.size(); ++i) {
+    for (size_t j = i + 1; j < runs.size(); ++j) EXPECT_FALSE(runs[i] == runs[j]);
+  }
+  EXPECT_EQ(o.offsets(), (std::vector<int>{-2, -1, 1, 2}));
+  // {t-1,t+1} twice, and {t+1,t-1}: the same three runs.
+  EXPECT_EQ(schedule_runs({{-1, 1}, {1, -1}, {-1, 1}}).size(), 3u);
+  o.view_sets = {{-1, 0}};
+  EXPECT_NE(error_of([&] { o.Check(); }).find("fusion.view_sets[0]"), std::string::npos);
+}
+
+TEST(Fusion, AlignsScaleAndRefinesTowardsObservations) {
+  const int64_t h = 8, w = 8;
+  const auto truth = torch::full({1, 1, h, w}, 10.0f);
+  Observation o;
+  o.inv_depth = 1.0 / truth;
+  o.tau2 = torch::full_like(truth, 1e-6);
+  o.valid = torch::ones_like(truth, torch::kBool);
+  o.valid[0][0][0] = false;  // one row never observed
+  const auto mono = truth * 2.5;  // up to scale
+  const auto r = fuse(mono, torch::full_like(mono, 0.004), {o, o}, DepthFilterOptions(), /*align_scale=*/true);
+  EXPECT_NEAR(r.scale.item<double>(), 0.4, 1e-5);
+  EXPECT_NEAR(r.prior_depth.mean().item<double>(), 10.0, 1e-3);
+  EXPECT_EQ(r.inliers, (std::vector<int64_t>{h * w - w, h * w - w}));
+  EXPECT_EQ(r.refined.sum().item<int64_t>(), h * w - w);
+  // Two exact observations with tau = 1e-3 against a prior sigma of 0.01: the narrow outlier
+  // range of eq. 11 (mu0 +- sigma0) keeps C2 large, so sigma shrinks by less than 2x here.
+  EXPECT_TRUE((r.sigma.masked_select(r.refined) < 0.008).all().item<bool>());
+  EXPECT_TRUE(((r.depth - 10).abs().masked_select(r.refined) < 1e-3).all().item<bool>());
+  EXPECT_NEAR(r.sigma[0][0][0][0].item<double>(), 0.004 / 0.4, 1e-6);  // the prior, rescaled
+  const auto packed = pack_observations({o});
+  EXPECT_EQ(packed.size(1), 3);
+  const auto back = unpack_observations(packed);
+  EXPECT_TRUE(back[0].valid.equal(o.valid));
+  EXPECT_TRUE(back[0].inv_depth.equal(o.inv_depth));
+}
+
+// Stage 1 (a few steps each) -> train_fusion -> evaluate --mode fused, on a tiny synthetic set.
+TEST(TrainFusion, TinyRunTrainsResumesAndEvaluates) {
+  const auto dir = temp_dir();
+  data::SyntheticOptions so;
+  so.sequences = {"00", "09"};
+  so.frames = 9;
+  so.height = 64;
+  so.width = 192;
+  so.seed = 6;
+  so.velodyne = false;
+  data::make_synthetic(dir + "/data", so);
+  data::DatasetOptions d;
+  d.root = dir + "/data";
+  d.height = 64;
+  d.width = 192;
+  d.train_sequences = {"00"};
+  d.test_sequences = {"09"};
+  d.num_workers = 1;
+  train::TrainOptions t;
+  t.batch_size = 2;
+  t.num_steps = 2;
+  t.device = "cpu";
+  t.threads = 2;
+  train::MonoTrainerOptions mono;
+  mono.data = d;
+  mono.depth.init_depth = 10;
+  mono.pose.source = "gt";
+  mono.train = t;
+  mono.train.out_dir = dir + "/mono";
+  const auto m = train::train_mono(mono);
+  train::MvsTrainerOptions mvs;
+  mvs.data = d;
+  mvs.mvs.num_depths = {16, 8, 4};
+  mvs.train = t;
+  mvs.train.out_dir = dir + "/mvs";
+  const auto v = train::train_mvs(mvs);
+
+  train::FusionTrainerOptions o;
+  o.data = d;
+  o.data.frame_ids = {0, -1, 1, -2, 2};
+  o.depth = mono.depth;
+  o.pose.source = "gt";
+  o.mvs = mvs.mvs;
+  o.fusion.depth_checkpoint = m.checkpoint;
+  o.fusion.mvs_checkpoint = v.checkpoint;
+  o.fusion.consistency.max_relative_depth_error = 0.05;  // an untrained MVSNet agrees with little
+  o.train = t;
+  o.train.num_steps = 3;
+  o.train.checkpoint_every = 2;
+  o.train.out_dir = dir + "/fusion";
+  auto part = o;
+  part.train.num_steps = 2;
+  train::train_fusion(part);
+  const size_t cached = static_cast<size_t>(std::distance(std::filesystem::directory_iterator(dir + "/fusion/observations"),
+                                                          std::filesystem::directory_iterator{}));
+  EXPECT_GE(cached, 2u);
+  o.train.resume = true;
+  const auto r = train::train_fusion(o);
+  EXPECT_EQ(r.steps, 3);
+  EXPECT_TRUE(std::isfinite(r.final_loss));
+  std::ifstream log(dir + "/fusion/log.csv");
+  std::string header;
+  std::getline(log, header);
+  EXPECT_NE(header.find("nll"), std::string::npos);
+  EXPECT_NE(header.find("refined"), std::string::npos);
+
+  eval::FusedEvalOptions eo;
+  eo.data = o.data;
+  eo.depth = o.depth;
+  eo.mvs = o.mvs;
+  eo.fusion = o.fusion;
+  eo.depth_checkpoint = r.checkpoint;
+  eo.mvs_checkpoint = v.checkpoint;
+  eo.device = "cpu";
+  eo.out_dir = dir + "/eval";
+  const auto ev = eval::evaluate_fused(eo);
+  EXPECT_EQ(ev.fused.frames.size(), 5u);  // frames 2..6 of 9 have t-2 and t+2
+  EXPECT_TRUE(std::isfinite(ev.fused.mean.abs_rel));
+  EXPECT_TRUE(std::isfinite(ev.mono.abs_rel));
+  EXPECT_TRUE(std::isfinite(ev.after.ause.at("abs_rel")));
+  EXPECT_GE(ev.refined_fraction, 0.0);
+  EXPECT_FALSE(ev.aligned);
+  EXPECT_TRUE(std::filesystem::exists(dir + "/eval/sparsification_abs_rel.png"));
+  EXPECT_TRUE(std::filesystem::exists(dir + "/eval/frames.csv"));
+  const auto json = eval::fused_json(ev);
+  EXPECT_NE(json.find("\"inliers_per_frame\":"), std::string::npos);
+  EXPECT_NE(json.find("\"ause_after\":{"), std::string::npos);
+
+  eval::FusedInferOptions io;
+  io.eval = eo;
+  io.ply = true;
+  EXPECT_EQ(eval::infer_fused(dir + "/infer", io), 5);
+  EXPECT_TRUE(std::filesystem::exists(dir + "/infer/09/000002.png"));
+  EXPECT_TRUE(std::filesystem::exists(dir + "/infer/fused_points.ply"));
+
+  // Missing view-set frames are named.
+  auto bad = o;
+  bad.data.frame_ids = {0, -1, 1};
+  EXPECT_NE(error_of([&] { bad.Check(); }).find("frame offset -2"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace fd::fusion
