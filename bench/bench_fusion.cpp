@@ -139,12 +139,13 @@ int main(int argc, char** argv) {
     mvs->eval();
     std::vector<torch::Tensor> src{batch.image(-1), batch.image(1)};
     std::vector<torch::Tensor> pose{batch.src_from_tgt(-1), batch.src_from_tgt(1)};
-    mvs->forward(batch.image(0), src, batch.K, pose);
+    // Peak memory of the first forward at this size (later ones reuse the allocator's cache).
     const long rss0 = status_kb("VmRSS");
     reset_peak();
-    const double t_mvs = time_median(reps, [&] { mvs->forward(batch.image(0), src, batch.K, pose); });
+    mvs->forward(batch.image(0), src, batch.K, pose);
     const long peak = status_kb("VmHWM") - rss0;
-    std::printf("MVSNet forward (ref + 2 sources, [48,32,8] hypotheses), %lldx%lld: %.1f ms; peak RSS growth %.1f MB\n",
+    const double t_mvs = time_median(reps, [&] { mvs->forward(batch.image(0), src, batch.K, pose); });
+    std::printf("MVSNet forward (ref + 2 sources, [48,32,8] hypotheses), %lldx%lld: %.1f ms; peak RSS growth of the first forward %.0f MB\n",
                 static_cast<long long>(h), static_cast<long long>(w), 1e3 * t_mvs, peak / 1024.0);
     if (!full) continue;
     fd::nets::DepthNet depth{fd::nets::DepthNetOptions{}};

@@ -12,6 +12,12 @@ reps=3
 
 echo "== synthetic renderer (one thread)"
 build/bench/bench_render --benchmark_repetitions=$reps --benchmark_report_aggregates_only=true
+echo "== fusion: consistency check + filter per frame, MVSNet forward (time, peak memory), fused inference"
+if [ $quick -eq 1 ]; then
+  build/bench/bench_fusion --reps 1 --no-full
+else
+  build/bench/bench_fusion --reps 5
+fi
 echo "== loader"
 build/bench/bench_loader --benchmark_repetitions=$reps --benchmark_report_aggregates_only=true
 

@@ -3,9 +3,10 @@
 # every stage this build has, evaluate, and print the table. Results: runs/demo/report.json.
 #   scripts/demo.sh [--quick]        (--quick: the same at tiny scale, a few minutes)
 #
-# Stages in this build: data, monocular (train_mono), multi-view (train_mvs, self-supervised on
-# the driving sequences, and supervised on synthetic indoor scenes in the DTU layout = the paper's
-# "pretrained on DTU" analogue). The fusion stage is not built yet. A killed demo resumes.
+# Stages: data; stage 1: monocular (train_mono), multi-view (train_mvs, self-supervised on the
+# driving sequences, and supervised on synthetic indoor scenes in the DTU layout = the paper's
+# "pretrained on DTU" analogue); stage 2: online fusion retraining (train_fusion) with each
+# MVSNet, then test-time fusion (evaluate --mode fused). A killed demo resumes.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -16,10 +17,11 @@ scripts/setup.sh
 bin=build/fusiondepth
 if [ $quick -eq 1 ]; then
   data=data/synthetic_quick; indoor=data/indoor_dtu_quick; frames=24; out=runs/demo_quick
-  mono_steps=60; mvs_steps=20; pd_steps=20; extra=(--set train.checkpoint_every=30 --set train.val_every=0)
+  mono_steps=60; mvs_steps=20; pd_steps=20; fusion_steps=8; extra=(--set train.checkpoint_every=30 --set train.val_every=0)
+  fused_eval=(--set eval.frame_stride=4)
 else
   data=data/synthetic; indoor=data/indoor_dtu; frames=200; out=runs/demo
-  mono_steps=1500; mvs_steps=400; pd_steps=200; extra=()
+  mono_steps=1500; mvs_steps=400; pd_steps=200; fusion_steps=300; extra=(); fused_eval=()
 fi
 mkdir -p "$out"
 
@@ -44,6 +46,13 @@ mvs=(--config configs/synthetic/mvs.yaml --set "data.root=$data" --set "train.ou
 pd=(--config configs/synthetic/mvs_indoor_supervised.yaml --set "data.root=$indoor" --set "train.out_dir=$out/mvs_pd"
     --set "train.num_steps=$pd_steps" --set data.train_sequences=01,02 "${extra[@]}")
 
+fusion=(--config configs/synthetic/fusion.yaml --set "data.root=$data" --set "train.out_dir=$out/fusion"
+        --set "fusion.depth_checkpoint=$out/mono/last.pt" --set "fusion.mvs_checkpoint=$out/mvs/last.pt"
+        --set "train.num_steps=$fusion_steps" "${extra[@]}")
+fusion_pd=(--config configs/synthetic/fusion.yaml --set "data.root=$data" --set "train.out_dir=$out/fusion_pd"
+           --set "fusion.depth_checkpoint=$out/mono/last.pt" --set "fusion.mvs_checkpoint=$out/mvs_pd/last.pt"
+           --set "train.num_steps=$fusion_steps" "${extra[@]}")
+
 stage() {  # stage NAME COMMAND...
   local name="$1"; shift
   echo "== $name"
@@ -54,6 +63,8 @@ stage() {  # stage NAME COMMAND...
 stage "stage 1: train_mono ($mono_steps steps)" "$bin" train_mono "${mono[@]}"
 stage "stage 1: train_mvs, self-supervised ($mvs_steps steps)" "$bin" train_mvs "${mvs[@]}"
 stage "stage 1: train_mvs, supervised on indoor DTU-layout scenes ($pd_steps steps)" "$bin" train_mvs "${pd[@]}"
+stage "stage 2: train_fusion with the self-supervised MVSNet ($fusion_steps steps)" "$bin" train_fusion "${fusion[@]}"
+stage "stage 2: train_fusion with the indoor-supervised MVSNet ($fusion_steps steps)" "$bin" train_fusion "${fusion_pd[@]}"
 
 gt="$data/sequences/09/depth_2"
 echo "== evaluation on test sequence 09"
@@ -61,22 +72,34 @@ echo "== evaluation on test sequence 09"
 "$bin" evaluate "${mvs[@]}" --mode mvs --label "MVS only" --json "$out/mvs.json" > "$out/mvs.txt"
 "$bin" evaluate "${mvs[@]}" --mode mvs --checkpoint "$out/mvs_pd/last.pt" --out-dir "$out/mvs_pd/eval_driving" \
   --label "MVS only, indoor-supervised" --json "$out/mvs_pd.json" > "$out/mvs_pd.txt"
+"$bin" evaluate "${fusion[@]}" "${fused_eval[@]}" --mode fused --label "fused" --json "$out/fused.json" > "$out/fused.txt"
+"$bin" evaluate "${mono[@]}" --mode mono --checkpoint "$out/fusion/last.pt" --out-dir "$out/fusion/eval_mono" \
+  --label "mono after online fusion" --json "$out/mono_after_fusion.json" > "$out/mono_after_fusion.txt"
+"$bin" evaluate "${fusion_pd[@]}" "${fused_eval[@]}" --mode fused --label "fused, indoor-supervised MVSNet (p.d.)" \
+  --json "$out/fused_pd.json" > "$out/fused_pd.txt"
 "$bin" evaluate --gt-dir "$gt" --constant-baseline --label "constant (median GT)" --json "$out/constant.json" \
   > "$out/constant.txt"
 "$bin" evaluate --pred-dir "$gt" --gt-dir "$data/sequences/09/depth_velo" --label "dense GT vs velodyne GT" \
   --json "$out/velodyne_gt.json" > "$out/velodyne_gt.txt"
 
-printf '{"mono": %s, "mvs": %s, "mvs_pd": %s, "constant_baseline": %s, "dense_gt_vs_velodyne": %s}\n' \
-  "$(cat "$out/mono.json")" "$(cat "$out/mvs.json")" "$(cat "$out/mvs_pd.json")" "$(cat "$out/constant.json")" \
+printf '{"mono": %s, "mvs": %s, "fused": %s, "mono_after_fusion": %s, "fused_pd": %s, "mvs_pd": %s, "constant_baseline": %s, "dense_gt_vs_velodyne": %s}\n' \
+  "$(cat "$out/mono.json")" "$(cat "$out/mvs.json")" "$(cat "$out/fused.json")" "$(cat "$out/mono_after_fusion.json")" \
+  "$(cat "$out/fused_pd.json")" "$(cat "$out/mvs_pd.json")" "$(cat "$out/constant.json")" \
   "$(cat "$out/velodyne_gt.json")" > "$out/report.json"
 
 echo
 head -n 1 "$out/mono.txt"
-for f in mono mvs mvs_pd constant velodyne_gt; do sed -n 2p "$out/$f.txt"; done
+for f in mono mvs fused mono_after_fusion fused_pd mvs_pd constant velodyne_gt; do sed -n 2p "$out/$f.txt"; done
 echo
 echo "per pixel group (synthetic labels): where monocular and multi-view depth complement each other"
-grep -h ": static_textured\|: low_texture\|: moving" "$out/mono.txt" "$out/mvs.txt" "$out/mvs_pd.txt" || true
+grep -h ": static_textured\|: low_texture\|: moving" "$out/mono.txt" "$out/mvs.txt" "$out/fused.txt" \
+  "$out/mono_after_fusion.txt" "$out/fused_pd.txt" "$out/mvs_pd.txt" || true
 echo
-for f in mono mvs mvs_pd; do sed -n 3p "$out/$f.txt"; done
+for f in mono mvs mvs_pd mono_after_fusion; do sed -n 3p "$out/$f.txt"; done
+echo "fused:"
+sed -n '3,9p' "$out/fused.txt"
+echo "fused (p.d.):"
+sed -n '3,3p;9,9p' "$out/fused_pd.txt"
 echo
-echo "report: $out/report.json; previews: $out/{mono,mvs}/eval_{mono,mvs}/previews/"
+echo "report: $out/report.json; previews: $out/{mono,mvs,fusion}/eval_*/previews/;"
+echo "sparsification curves (before/after refinement): $out/fusion/eval_fused/sparsification_*.png"

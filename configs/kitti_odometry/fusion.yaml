@@ -45,6 +45,7 @@ fusion:
   align_scale: auto
   mvs_batch: 12
   nll_weight: 1.0
+  training_prior: pretrained   # the frozen stage-1 DepthNet is the filter prior (online: collapses)
   depth_checkpoint: runs/kitti/mono/last.pt
   mvs_checkpoint: runs/kitti/mvs/last.pt
   cache_observations: false

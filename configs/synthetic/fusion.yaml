@@ -41,6 +41,7 @@ fusion:
   align_scale: auto          # on for PoseNet depth (up to scale), off with GT poses
   mvs_batch: 12
   nll_weight: 1.0
+  training_prior: pretrained   # the frozen stage-1 DepthNet is the filter prior (online: collapses)
   depth_checkpoint: runs/demo/mono/last.pt
   mvs_checkpoint: runs/demo/mvs/last.pt
   cache_observations: true

@@ -144,6 +144,7 @@ void visit(V& v, Config& c, fusion::FusionOptions& o) {
   v.field("align_scale", o.align_scale);
   v.field("mvs_batch", o.mvs_batch);
   v.field("nll_weight", o.nll_weight);
+  v.field("training_prior", o.training_prior);
   v.field("depth_checkpoint", o.depth_checkpoint);
   v.field("mvs_checkpoint", o.mvs_checkpoint);
   v.field("cache_observations", o.cache_observations);

@@ -2,6 +2,10 @@
 
 #include <torch/torch.h>
 
+#include <ATen/Parallel.h>
+
+#include <algorithm>
+#include <array>
 #include <cmath>
 
 #include "fusiondepth/core/check.h"
@@ -84,9 +88,188 @@ torch::Tensor svo_inverse_depth_std(const torch::Tensor& depth, const torch::Ten
   return (tau_inv * ray_norm).reshape({b, 1, h, w});
 }
 
+namespace {
+
+struct Mat3 {
+  double m[9];
+  void apply(const double in[3], double out[3]) const {
+    for (int r = 0; r < 3; ++r) out[r] = m[3 * r] * in[0] + m[3 * r + 1] * in[1] + m[3 * r + 2] * in[2];
+  }
+};
+
+Mat3 top_left(const torch::Tensor& T) {  // [4,4] -> 3x3 (double)
+  const auto c = T.to(torch::kCPU, torch::kFloat64).contiguous();
+  const double* p = c.data_ptr<double>();
+  Mat3 m;
+  for (int r = 0; r < 3; ++r) {
+    for (int k = 0; k < 3; ++k) m.m[3 * r + k] = p[4 * r + k];
+  }
+  return m;
+}
+
+std::array<double, 3> column3(const torch::Tensor& T) {
+  const auto c = T.to(torch::kCPU, torch::kFloat64).contiguous();
+  const double* p = c.data_ptr<double>();
+  return {p[3], p[7], p[11]};
+}
+
+// The fused per-pixel kernel: the same arithmetic as the tensor version, in double precision,
+// with SVO's angles through their sines and cosines (no trigonometric calls).
+Observation check_consistency_cpu(const torch::Tensor& depth_t, const std::vector<torch::Tensor>& depth_sources,
+                                  const torch::Tensor& K, const torch::Tensor& inv_K,
+                                  const std::vector<torch::Tensor>& s_from_t, const ConsistencyOptions& o) {
+  const int64_t B = depth_t.size(0), H = depth_t.size(2), W = depth_t.size(3);
+  const size_t S = depth_sources.size();
+  const auto dt = depth_t.contiguous();
+  std::vector<torch::Tensor> ds;
+  for (const auto& d : depth_sources) ds.push_back(d.contiguous());
+  Observation out;
+  out.inv_depth = torch::zeros_like(dt);
+  out.tau2 = torch::ones_like(dt);
+  out.valid = torch::zeros_like(dt, dt.options().dtype(torch::kBool));
+  out.num_consistent = torch::zeros_like(dt, dt.options().dtype(torch::kLong));
+  const double focal = K.select(1, 0).select(1, 0).mean().item<double>();
+  const double px_err = 2.0 * std::atan(o.pixel_noise / (2.0 * focal));
+  const double cd = std::cos(px_err), sd = std::sin(px_err);
+  for (int64_t b = 0; b < B; ++b) {
+    const Mat3 k = top_left(K[b]), ki = top_left(inv_K[b]);
+    std::vector<Mat3> R(S), Rb(S);
+    std::vector<std::array<double, 3>> t(S), tb(S);
+    for (size_t i = 0; i < S; ++i) {
+      R[i] = top_left(s_from_t[i][b]);
+      t[i] = column3(s_from_t[i][b]);
+      const auto back = geometry::inverse_pose(s_from_t[i][b].to(torch::kFloat64));
+      Rb[i] = top_left(back);
+      tb[i] = column3(back);  // also the centre of s in t's frame
+    }
+    const float* pd = dt.data_ptr<float>() + b * H * W;
+    std::vector<const float*> ps(S);
+    for (size_t i = 0; i < S; ++i) ps[i] = ds[i].data_ptr<float>() + b * H * W;
+    float* px = out.inv_depth.data_ptr<float>() + b * H * W;
+    float* ptau = out.tau2.data_ptr<float>() + b * H * W;
+    bool* pvalid = out.valid.data_ptr<bool>() + b * H * W;
+    int64_t* pcount = out.num_consistent.data_ptr<int64_t>() + b * H * W;
+    at::parallel_for(0, H, 8, [&](int64_t row_begin, int64_t row_end) {
+      for (int64_t v = row_begin; v < row_end; ++v) {
+        for (int64_t u = 0; u < W; ++u) {
+          const int64_t idx = v * W + u;
+          const double d = pd[idx];
+          if (!(d > 0)) continue;
+          const double pix[3] = {static_cast<double>(u), static_cast<double>(v), 1.0};
+          double r[3];
+          ki.apply(pix, r);
+          const double rn = std::sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2]);
+          double sum_inv = 1.0 / d, sum_tau2 = 0, sum_rel2 = 0;
+          int64_t count = 0;
+          for (size_t i = 0; i < S; ++i) {
+            // t -> s
+            const double X[3] = {d * r[0], d * r[1], d * r[2]};
+            double Y[3];
+            R[i].apply(X, Y);
+            for (int c = 0; c < 3; ++c) Y[c] += t[i][c];
+            if (!(Y[2] > 1e-6)) continue;
+            double q[3];
+            k.apply(Y, q);
+            const double xs = q[0] / (q[2] + 1e-7), ys = q[1] / (q[2] + 1e-7);
+            // Bilinear sample of D_s (zeros outside; every neighbour with weight must be valid).
+            const double fx0 = std::floor(xs), fy0 = std::floor(ys);
+            if (!(fx0 >= -1 && fx0 <= W && fy0 >= -1 && fy0 <= H)) continue;
+            const int64_t x0 = static_cast<int64_t>(fx0), y0 = static_cast<int64_t>(fy0);
+            const double wx = xs - fx0, wy = ys - fy0;
+            double sampled = 0, support = 0;
+            for (int dy = 0; dy < 2; ++dy) {
+              for (int dx = 0; dx < 2; ++dx) {
+                const int64_t xx = x0 + dx, yy = y0 + dy;
+                const double wgt = (dx ? wx : 1 - wx) * (dy ? wy : 1 - wy);
+                if (xx < 0 || xx >= W || yy < 0 || yy >= H) continue;
+                const double val = ps[i][yy * W + xx];
+                sampled += wgt * val;
+                if (val > 0) support += wgt;
+              }
+            }
+            if (!(support > 0.999)) continue;
+            // s -> t with the sampled depth.
+            const double ps_h[3] = {xs, ys, 1.0};
+            double rs[3];
+            ki.apply(ps_h, rs);
+            const double Xs[3] = {sampled * rs[0], sampled * rs[1], sampled * rs[2]};
+            double Z[3];
+            Rb[i].apply(Xs, Z);
+            for (int c = 0; c < 3; ++c) Z[c] += tb[i][c];
+            if (!(Z[2] > 1e-6)) continue;
+            double q2[3];
+            k.apply(Z, q2);
+            const double ub = q2[0] / (q2[2] + 1e-7), vb = q2[1] / (q2[2] + 1e-7);
+            const double e_dist = std::sqrt((ub - u) * (ub - u) + (vb - v) * (vb - v));
+            const double e_diff = std::abs(Z[2] - d) / d;
+            if (!(e_dist < o.max_reprojection_error && e_diff < o.max_relative_depth_error)) continue;
+            // SVO's tau along the baseline c (the centre of s in t).
+            const double* c = tb[i].data();
+            const double cn = std::max(std::sqrt(c[0] * c[0] + c[1] * c[1] + c[2] * c[2]), 1e-12);
+            const double f_hat[3] = {r[0] / rn, r[1] / rn, r[2] / rn};
+            const double z_r = d * rn;
+            const double cos_a = std::clamp((f_hat[0] * c[0] + f_hat[1] * c[1] + f_hat[2] * c[2]) / cn, -1.0, 1.0);
+            const double av[3] = {f_hat[0] * z_r - c[0], f_hat[1] * z_r - c[1], f_hat[2] * z_r - c[2]};
+            const double an = std::max(std::sqrt(av[0] * av[0] + av[1] * av[1] + av[2] * av[2]), 1e-12);
+            const double cos_b = std::clamp(-(av[0] * c[0] + av[1] * c[1] + av[2] * c[2]) / (cn * an), -1.0, 1.0);
+            const double sin_a = std::sqrt(1 - cos_a * cos_a), sin_b = std::sqrt(1 - cos_b * cos_b);
+            const double sin_bp = sin_b * cd + cos_b * sd, cos_bp = cos_b * cd - sin_b * sd;
+            const double sin_gp = sin_a * cos_bp + cos_a * sin_bp;  // sin(pi - alpha - beta+)
+            // gamma+ > 0 <=> alpha + beta+ < pi (beta+ >= px_err > 0): the sign of sin(gamma+)
+            // is that test except at alpha + beta+ = 0, which beta+ > 0 rules out.
+            double svo;
+            if (sin_gp > 1e-9) {
+              const double tau = cn * sin_bp / sin_gp - z_r;
+              svo = 0.5 * (1.0 / std::max(z_r - tau, 1e-7) - 1.0 / (z_r + tau)) * rn;
+            } else {
+              svo = 0.5 * 1e7 * rn;
+            }
+            sum_inv += 1.0 / std::max(Z[2], 1e-12);
+            sum_tau2 += svo * svo * (1.0 + e_dist * e_dist);
+            sum_rel2 += e_diff * e_diff;
+            ++count;
+          }
+          pcount[idx] = count;
+          const double n = static_cast<double>(count), nn = std::max(n, 1.0);
+          const double x = sum_inv / (n + 1.0);
+          const double tau2 = sum_tau2 / nn + sum_rel2 / nn * x * x;
+          if (count >= o.min_consistent_views && std::isfinite(tau2) && tau2 > 0 && tau2 < x * x) {
+            pvalid[idx] = true;
+            px[idx] = static_cast<float>(x);
+            ptau[idx] = static_cast<float>(tau2);
+          }
+        }
+      }
+    });
+  }
+  return out;
+}
+
+}  // namespace
+
 Observation check_consistency(const torch::Tensor& depth_t, const std::vector<torch::Tensor>& depth_sources,
                               const torch::Tensor& K, const torch::Tensor& inv_K,
                               const std::vector<torch::Tensor>& s_from_t, const ConsistencyOptions& options) {
+  options.Check();
+  check_depth(depth_t, "check_consistency: depth_t");
+  FD_CHECK_ARG(!depth_sources.empty() && depth_sources.size() == s_from_t.size(),
+               "check_consistency: need one pose per source depth, got ", depth_sources.size(), " depths and ",
+               s_from_t.size(), " poses");
+  bool cpu = depth_t.device().is_cpu() && depth_t.scalar_type() == torch::kFloat32;
+  for (const auto& d : depth_sources) {
+    check_depth(d, "check_consistency: source depth");
+    FD_CHECK_ARG(d.sizes() == depth_t.sizes(), "check_consistency: source depth ", d.sizes(), " and depth_t ",
+                 depth_t.sizes(), " must have the same shape");
+    cpu = cpu && d.device().is_cpu() && d.scalar_type() == torch::kFloat32;
+  }
+  if (cpu) return check_consistency_cpu(depth_t, depth_sources, K, inv_K, s_from_t, options);
+  return detail::check_consistency_tensor(depth_t, depth_sources, K, inv_K, s_from_t, options);
+}
+
+Observation detail::check_consistency_tensor(const torch::Tensor& depth_t, const std::vector<torch::Tensor>& depth_sources,
+                                             const torch::Tensor& K, const torch::Tensor& inv_K,
+                                             const std::vector<torch::Tensor>& s_from_t,
+                                             const ConsistencyOptions& options) {
   options.Check();
   check_depth(depth_t, "check_consistency: depth_t");
   FD_CHECK_ARG(!depth_sources.empty() && depth_sources.size() == s_from_t.size(),

@@ -2,6 +2,8 @@
 
 #include <torch/torch.h>
 
+#include <ATen/Parallel.h>
+
 #include <cmath>
 
 #include "fusiondepth/core/check.h"
@@ -35,12 +37,100 @@ DepthFilterState init_depth_filter(const torch::Tensor& depth, const torch::Tens
   return s;
 }
 
-torch::Tensor update_depth_filter_masked(DepthFilterState& s, const torch::Tensor& x, const torch::Tensor& tau2,
-                                         const torch::Tensor& valid) {
+namespace {
+
+void check_update_inputs(const DepthFilterState& s, const torch::Tensor& x, const torch::Tensor& tau2,
+                         const torch::Tensor& valid) {
   FD_CHECK_ARG(s.mu.defined(), "update_depth_filter: the state is not initialised");
   check_map(x, "update_depth_filter: x", s.mu);
   check_map(tau2, "update_depth_filter: tau2", s.mu);
   check_map(valid, "update_depth_filter: valid", s.mu);
+  for (const auto* t : {&s.sigma2, &s.a, &s.b, &s.z_min, &s.z_max}) check_map(*t, "update_depth_filter: state", s.mu);
+}
+
+// One pixel of the update in double precision; false (state untouched) when it is not finite.
+inline bool update_pixel(float& mu_f, float& sigma2_f, float& a_f, float& b_f, double z_range, double x,
+                         double tau2) {
+  const double mu = mu_f, sigma2 = sigma2_f, a = a_f, b = b_f;
+  const double s2 = 1.0 / (1.0 / sigma2 + 1.0 / tau2);
+  const double m = s2 * (mu / sigma2 + x / tau2);
+  const double var = sigma2 + tau2;
+  const double d = x - mu;
+  const double ab = a + b;
+  double c1 = a / ab * std::exp(-0.5 * d * d / var) / std::sqrt(2.0 * M_PI * var);
+  double c2 = b / ab / z_range;
+  const double norm = c1 + c2;
+  c1 /= norm;
+  c2 /= norm;
+  const double f = c1 * (a + 1.0) / (ab + 1.0) + c2 * a / (ab + 1.0);
+  const double e = c1 * (a + 1.0) * (a + 2.0) / ((ab + 1.0) * (ab + 2.0)) + c2 * a * (a + 1.0) / ((ab + 1.0) * (ab + 2.0));
+  const double mu_new = c1 * m + c2 * mu;
+  const double dm = m - mu_new, dmu = mu - mu_new;
+  const double sigma2_new = c1 * (s2 + dm * dm) + c2 * (sigma2 + dmu * dmu);
+  const double a_new = (e - f) / (f - e / f);
+  const double b_new = a_new * (1.0 - f) / f;
+  if (!(std::isfinite(mu_new) && std::isfinite(sigma2_new) && std::isfinite(a_new) && std::isfinite(b_new) &&
+        sigma2_new > 0 && a_new > 0 && b_new > 0)) {
+    return false;
+  }
+  mu_f = static_cast<float>(mu_new);
+  sigma2_f = static_cast<float>(sigma2_new);
+  a_f = static_cast<float>(a_new);
+  b_f = static_cast<float>(b_new);
+  return std::isfinite(mu_f) && std::isfinite(sigma2_f) && sigma2_f > 0 && a_f > 0 && b_f > 0;
+}
+
+bool cpu_float(const torch::Tensor& t) { return t.device().is_cpu() && t.scalar_type() == torch::kFloat32; }
+
+}  // namespace
+
+torch::Tensor update_depth_filter_masked(DepthFilterState& s, const torch::Tensor& x, const torch::Tensor& tau2,
+                                         const torch::Tensor& valid) {
+  check_update_inputs(s, x, tau2, valid);
+  const bool cpu = cpu_float(s.mu) && cpu_float(s.sigma2) && cpu_float(s.a) && cpu_float(s.b) &&
+                   cpu_float(s.z_min) && cpu_float(s.z_max) && x.device().is_cpu() && tau2.device().is_cpu() &&
+                   valid.device().is_cpu();
+  if (!cpu) return detail::update_depth_filter_tensor(s, x, tau2, valid);
+  // New tensors (the state's tensors may be shared with the caller, as with torch::where).
+  auto mu = s.mu.contiguous().clone(), sigma2 = s.sigma2.contiguous().clone();
+  auto a = s.a.contiguous().clone(), b = s.b.contiguous().clone();
+  const auto zmin = s.z_min.contiguous(), zmax = s.z_max.contiguous();
+  const auto xs = x.to(torch::kFloat32).contiguous(), ts = tau2.to(torch::kFloat32).contiguous();
+  const auto vs = valid.to(torch::kBool).contiguous();
+  auto ok = torch::zeros_like(vs);
+  float* pmu = mu.data_ptr<float>();
+  float* ps2 = sigma2.data_ptr<float>();
+  float* pa = a.data_ptr<float>();
+  float* pb = b.data_ptr<float>();
+  const float* plo = zmin.data_ptr<float>();
+  const float* phi = zmax.data_ptr<float>();
+  const float* px = xs.data_ptr<float>();
+  const float* pt = ts.data_ptr<float>();
+  const bool* pv = vs.data_ptr<bool>();
+  bool* pok = ok.data_ptr<bool>();
+  at::parallel_for(0, mu.numel(), 4096, [&](int64_t begin, int64_t end) {
+    for (int64_t i = begin; i < end; ++i) {
+      if (!pv[i]) continue;
+      float m = pmu[i], v = ps2[i], aa = pa[i], bb = pb[i];
+      if (update_pixel(m, v, aa, bb, static_cast<double>(phi[i]) - plo[i], px[i], pt[i])) {
+        pmu[i] = m;
+        ps2[i] = v;
+        pa[i] = aa;
+        pb[i] = bb;
+        pok[i] = true;
+      }
+    }
+  });
+  s.mu = mu;
+  s.sigma2 = sigma2;
+  s.a = a;
+  s.b = b;
+  return ok;
+}
+
+torch::Tensor detail::update_depth_filter_tensor(DepthFilterState& s, const torch::Tensor& x, const torch::Tensor& tau2,
+                                                 const torch::Tensor& valid) {
+  check_update_inputs(s, x, tau2, valid);
   const auto& mu = s.mu;
   const auto& sigma2 = s.sigma2;
   const auto& a = s.a;

@@ -43,6 +43,8 @@ void FusionOptions::Check() const {
   FD_CHECK_ARG(align_scale == "auto" || align_scale == "true" || align_scale == "false",
                "fusion.align_scale must be auto, true or false, got '", align_scale, "'");
   FD_CHECK_ARG(mvs_batch >= 1, "fusion.mvs_batch must be >= 1, got ", mvs_batch);
+  FD_CHECK_ARG(training_prior == "pretrained" || training_prior == "online",
+               "fusion.training_prior must be pretrained or online, got '", training_prior, "'");
   FD_CHECK_ARG(nll_weight >= 0 && std::isfinite(nll_weight), "fusion.nll_weight must be >= 0, got ", nll_weight);
 }
 

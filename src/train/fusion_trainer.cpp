@@ -180,6 +180,16 @@ TrainResult train_fusion(const FusionTrainerOptions& o) {
   }
   load_checkpoint(o.fusion.depth_checkpoint, stage1, nullptr);
   depth->to(device);
+  // The filter's prior during training: the frozen stage-1 DepthNet (default) or the online one.
+  nets::DepthNet prior{nullptr};
+  if (o.fusion.training_prior == "pretrained") {
+    prior = nets::DepthNet(depth_options);
+    NamedModules p{{"depth", prior.get()}};
+    load_checkpoint(o.fusion.depth_checkpoint, p, nullptr);
+    prior->to(device);
+    prior->eval();
+    for (auto& t : prior->parameters()) t.set_requires_grad(false);
+  }
   if (pose) pose->to(device);
 
   nets::CascadeMvsNet mvs(o.mvs);
@@ -259,12 +269,15 @@ TrainResult train_fusion(const FusionTrainerOptions& o) {
     }
     const auto mono = losses::mono_loss(in, o.loss);
 
-    // The fusion, without gradients, from the network's own depth and uncertainty.
+    // The fusion, without gradients, from the prior's depth and uncertainty (the frozen stage-1
+    // DepthNet on the un-jittered, possibly flipped target, or the network being trained).
     fusion::FusionResult fused;
     {
       torch::NoGradGuard no_grad;
-      const auto depth0 = nets::disp_to_depth(out.disp[0], o.depth.min_depth, o.depth.max_depth);
-      const auto std0 = torch::exp(0.5 * out.log_var[0]);
+      const auto prior_out = prior ? prior->forward(b.image(0)) : nets::DepthNetOutput{};
+      const auto& p = prior ? prior_out : out;
+      const auto depth0 = nets::disp_to_depth(p.disp[0], o.depth.min_depth, o.depth.max_depth);
+      const auto std0 = torch::exp(0.5 * p.log_var[0]);
       fused = fusion::fuse(depth0, std0, fusion::unpack_observations(packed), o.fusion.filter, align);
     }
     // Target inverse depth in the network's own scale (the filter ran in the MVS scale).

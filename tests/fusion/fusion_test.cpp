@@ -218,6 +218,53 @@ TEST(Consistency, AcceptsExactDepthPairsAndRejectsPerturbedOnes) {
   EXPECT_EQ(check_consistency(d_t, {d_s, d_s}, K, inv_K, {T, T}, co).valid.sum().item<int64_t>(), inner);
 }
 
+TEST(Consistency, FusedCpuKernelMatchesTheTensorImplementation) {
+  const int64_t h = 40, w = 120;
+  const auto K = intrinsics(h, w), inv_K = torch::inverse(K);
+  torch::manual_seed(11);
+  // A ground plane below the horizon and a wall above, seen from t and from two cameras that
+  // moved forward (and a little sideways); the source depths carry 0.2 % noise.
+  auto v = torch::arange(h, torch::kFloat32).view({1, 1, h, 1}).expand({1, 1, h, w});
+  auto scene = [&](double forward) {
+    auto ground = 1.6 * K[0][1][1].item<double>() / (v - K[0][1][2].item<double>()).clamp_min(0.3);
+    return torch::minimum(ground, torch::full_like(ground, 25.0 - forward));  // the wall comes closer
+  };
+  const auto d_t = scene(0);
+  std::vector<torch::Tensor> ds{scene(-1) * (1 + 0.002 * torch::randn({1, 1, h, w})),
+                                scene(1) * (1 + 0.002 * torch::randn({1, 1, h, w}))};
+  std::vector<torch::Tensor> T{translation(0.1, 0, -1), translation(-0.1, 0, 1)};
+  ConsistencyOptions co;
+  co.max_relative_depth_error = 0.01;
+  const auto fast = check_consistency(d_t, ds, K, inv_K, T, co);
+  const auto ref = detail::check_consistency_tensor(d_t, ds, K, inv_K, T, co);
+  const auto both = fast.valid & ref.valid;
+  EXPECT_GT(both.sum().item<int64_t>(), h * w / 10);
+  // Pixels right at a threshold may fall either way (double against float arithmetic).
+  EXPECT_LE((fast.valid ^ ref.valid).sum().item<int64_t>(), h * w / 200);
+  EXPECT_LT(((fast.inv_depth - ref.inv_depth).abs() / ref.inv_depth).masked_select(both).max().item<double>(), 1e-4);
+  EXPECT_LT(((fast.tau2 - ref.tau2).abs() / ref.tau2).masked_select(both).max().item<double>(), 1e-3);
+  EXPECT_TRUE(fast.num_consistent.masked_select(both).equal(ref.num_consistent.masked_select(both)));
+}
+
+TEST(DepthFilter, CpuKernelMatchesTheTensorImplementation) {
+  torch::manual_seed(2);
+  auto depth = 1 + 30 * torch::rand({2, 1, 8, 16});
+  auto s1 = init_depth_filter(depth, 0.2 / depth * torch::rand_like(depth), DepthFilterOptions());
+  auto s2 = s1;
+  for (int i = 0; i < 4; ++i) {
+    auto x = s1.mu * (1 + 0.3 * torch::randn_like(depth));
+    auto tau2 = (0.05 * s1.mu).pow(2) * torch::rand_like(depth);
+    auto valid = torch::rand_like(depth) > 0.2;
+    const auto a = update_depth_filter_masked(s1, x, tau2, valid);
+    const auto b = detail::update_depth_filter_tensor(s2, x, tau2, valid);
+    EXPECT_TRUE(a.equal(b));
+    EXPECT_TRUE(torch::allclose(s1.mu, s2.mu, 1e-4, 1e-7));
+    EXPECT_TRUE(torch::allclose(s1.sigma2, s2.sigma2, 1e-3, 1e-10));
+    EXPECT_TRUE(torch::allclose(s1.a, s2.a, 1e-3, 1e-5));
+    EXPECT_TRUE(torch::allclose(s1.b, s2.b, 1e-3, 1e-5));
+  }
+}
+
 TEST(Consistency, SvoVarianceMatchesStereoTriangulation) {
   // Lateral baseline b at the principal point: inverse depth std ~ px / (f b) for a 1-px match.
   const int64_t h = 21, w = 401;

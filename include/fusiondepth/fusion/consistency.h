@@ -59,4 +59,12 @@ Observation check_consistency(const torch::Tensor& depth_t, const std::vector<to
                               const torch::Tensor& K, const torch::Tensor& inv_K,
                               const std::vector<torch::Tensor>& s_from_t, const ConsistencyOptions& options);
 
+namespace detail {
+// The same check written with tensor operations (any device; the reference of the fused CPU
+// kernel that check_consistency uses for contiguous float32 CPU tensors).
+Observation check_consistency_tensor(const torch::Tensor& depth_t, const std::vector<torch::Tensor>& depth_sources,
+                                     const torch::Tensor& K, const torch::Tensor& inv_K,
+                                     const std::vector<torch::Tensor>& s_from_t, const ConsistencyOptions& options);
+}  // namespace detail
+
 }  // namespace fd::fusion

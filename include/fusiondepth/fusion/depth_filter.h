@@ -38,6 +38,13 @@ torch::Tensor update_depth_filter_masked(DepthFilterState& state, const torch::T
 void update_depth_filter(DepthFilterState& state, const torch::Tensor& x, const torch::Tensor& tau2,
                          const torch::Tensor& valid);
 
+namespace detail {
+// update_depth_filter_masked with tensor operations (any device; the reference of the per-pixel
+// CPU kernel used for float32 CPU states).
+torch::Tensor update_depth_filter_tensor(DepthFilterState& state, const torch::Tensor& x, const torch::Tensor& tau2,
+                                         const torch::Tensor& valid);
+}  // namespace detail
+
 // Inlier ratio a / (a + b).
 torch::Tensor inlier_ratio(const DepthFilterState& state);
 

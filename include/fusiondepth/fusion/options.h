@@ -52,6 +52,12 @@ struct FusionOptions {
   int mvs_batch = 12;
   // train_fusion: weight of the NLL term (paper eq. 12: 1).
   double nll_weight = 1.0;
+  // train_fusion: where the filter's prior (mu0, sigma0) comes from. "pretrained": the stage-1
+  // DepthNet, frozen, so the fused target D^r of a frame stays fixed while the network learns;
+  // "online": the network being trained (its own depth and uncertainty). With "online" the
+  // target follows the prediction, the NLL drives sigma towards 0 and the depth degrades
+  // (measured on the synthetic demo: Abs Rel 0.433 -> 0.817 in 300 steps).
+  std::string training_prior = "pretrained";
   // train_fusion: the pretrained DepthNet (train_mono's last.pt) and the frozen MVSNet
   // (train_mvs's last.pt).
   std::string depth_checkpoint;

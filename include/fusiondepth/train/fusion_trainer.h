@@ -1,7 +1,8 @@
 // Stage 2 (paper Sec. "Loss Function", eq. 12): online fusion retraining. The DepthNet starts
 // from its pretrained weights; the MVSNet is frozen. For every batch the fusion runs without
 // gradients (MVS observations of the view sets -> consistency check -> Bayesian filter started
-// from the DepthNet's own depth and uncertainty), and the DepthNet minimises
+// from the frozen stage-1 DepthNet's depth and uncertainty, fusion.training_prior), and the
+// DepthNet minimises
 //   L_total = L_mono + w * mean_refined(|1/D^r - 1/D_t| / sigma_t + log sigma_t)
 // where 1/D_t and sigma_t are its inverse depth and the standard deviation of its uncertainty
 // head (every scale, upsampled to full resolution as L_mono), over the pixels the filter refined
