@@ -2,7 +2,7 @@
 //   - consistency check of the four view sets + the four Bayesian filter updates of one frame,
 //     excluding the MVSNet, against the time to read and write the tensors involved (a copy of
 //     the same bytes: the memory-bound floor; DESIGN.md's target is within 2x of it);
-//   - one Cascade MVSNet forward (reference + 2 sources): time and peak resident-memory growth;
+//   - one Cascade MVSNet forward (reference + 2 sources): time, and the peak resident memory of the first forward at each size;
 //   - the whole fused inference of one frame (DepthNet + 12 MVSNet runs + check + filter).
 // At 96x320 and 192x640, untrained weights (timings do not depend on them).
 //   bench_fusion [--reps N] [--threads T] [--no-full]
@@ -107,7 +107,25 @@ int main(int argc, char** argv) {
   fd::fusion::FusionOptions fo;
   fo.consistency.max_relative_depth_error = 0.01;
   const auto runs = fd::fusion::schedule_runs(fo.view_sets);
-  for (auto [h, w] : std::vector<std::pair<int64_t, int64_t>>{{96, 320}, {192, 640}}) {
+  const std::vector<std::pair<int64_t, int64_t>> sizes{{96, 320}, {192, 640}};
+  // Memory first, smallest size first: the peak resident memory of the first MVSNet forward at
+  // each size above what the process held before any network ran (freed memory stays cached by
+  // the allocator, so this is the footprint the forward needs).
+  const long rss_start = status_kb("VmRSS");
+  std::vector<double> peak_mb;
+  {
+    fd::nets::CascadeMvsNet mvs(fd::nets::CascadeMvsOptions{});
+    mvs->eval();
+    for (auto [h, w] : sizes) {
+      const auto batch = make_batch(h, w);
+      reset_peak();
+      mvs->forward(batch.image(0), {batch.image(-1), batch.image(1)}, batch.K,
+                   {batch.src_from_tgt(-1), batch.src_from_tgt(1)});
+      peak_mb.push_back((status_kb("VmHWM") - rss_start) / 1024.0);
+    }
+  }
+  for (size_t size_index = 0; size_index < sizes.size(); ++size_index) {
+    const auto [h, w] = sizes[size_index];
     const auto batch = make_batch(h, w);
     std::vector<torch::Tensor> depths;
     for (const auto& run : runs) depths.push_back(scene_depth(h, w, 0.0 * run.ref));
@@ -139,14 +157,9 @@ int main(int argc, char** argv) {
     mvs->eval();
     std::vector<torch::Tensor> src{batch.image(-1), batch.image(1)};
     std::vector<torch::Tensor> pose{batch.src_from_tgt(-1), batch.src_from_tgt(1)};
-    // Peak memory of the first forward at this size (later ones reuse the allocator's cache).
-    const long rss0 = status_kb("VmRSS");
-    reset_peak();
-    mvs->forward(batch.image(0), src, batch.K, pose);
-    const long peak = status_kb("VmHWM") - rss0;
     const double t_mvs = time_median(reps, [&] { mvs->forward(batch.image(0), src, batch.K, pose); });
-    std::printf("MVSNet forward (ref + 2 sources, [48,32,8] hypotheses), %lldx%lld: %.1f ms; peak RSS growth of the first forward %.0f MB\n",
-                static_cast<long long>(h), static_cast<long long>(w), 1e3 * t_mvs, peak / 1024.0);
+    std::printf("MVSNet forward (ref + 2 sources, [48,32,8] hypotheses), %lldx%lld: %.1f ms; peak resident memory %.0f MB\n",
+                static_cast<long long>(h), static_cast<long long>(w), 1e3 * t_mvs, peak_mb[size_index]);
     if (!full) continue;
     fd::nets::DepthNet depth{fd::nets::DepthNetOptions{}};
     depth->eval();

@@ -97,9 +97,9 @@ grep -h ": static_textured\|: low_texture\|: moving" "$out/mono.txt" "$out/mvs.t
 echo
 for f in mono mvs mvs_pd mono_after_fusion; do sed -n 3p "$out/$f.txt"; done
 echo "fused:"
-sed -n '3,9p' "$out/fused.txt"
+sed -n '3,10p' "$out/fused.txt"
 echo "fused (p.d.):"
-sed -n '3,3p;9,9p' "$out/fused_pd.txt"
+sed -n '3p;10p' "$out/fused_pd.txt"
 echo
 echo "report: $out/report.json; previews: $out/{mono,mvs,fusion}/eval_*/previews/;"
 echo "sparsification curves (before/after refinement): $out/fusion/eval_fused/sparsification_*.png"

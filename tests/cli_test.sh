@@ -50,6 +50,15 @@ expect_error "bad sequence id" "sequence" make_synthetic --out "$work/x" --seque
 mkdir -p "$work/bad"
 printf 'garbage' > "$work/bad/000000.png"
 expect_error "corrupt GT png" "$work/bad/000000.png" evaluate --pred-dir "$gt" --gt-dir "$work/bad"
+# The fusion stage's inputs.
+fusion_cfg="$(dirname "$0")/../configs/synthetic/fusion.yaml"
+expect_error "fused evaluation, missing DepthNet checkpoint" "$work/nope_depth.pt" evaluate --config "$fusion_cfg" \
+  --mode fused --checkpoint "$work/nope_depth.pt" --set "data.root=$work/data" --set data.test_sequences=09
+expect_error "train_fusion without stage-1 checkpoint" "fusion.depth_checkpoint" train_fusion --config "$fusion_cfg" \
+  --set "data.root=$work/data" --set fusion.depth_checkpoint=
+expect_error "bad view set" "fusion.view_sets\[0\]" train_fusion --config "$fusion_cfg" --set "fusion.view_sets=[[0, 1]]"
+expect_error "infer fused on a non-sequence folder" "image_2" infer --config "$fusion_cfg" --mode fused \
+  --input "$work/bad" --out "$work/inf"
 "$bin" evaluate > /dev/null 2>&1
 check "evaluate without arguments fails" test $? -ne 0
 "$bin" --help > /dev/null 2>&1
