@@ -20,6 +20,7 @@
 #include "fusiondepth/nets/depth_net.h"
 #include "fusiondepth/train/checkpoint.h"
 #include "fusiondepth/train/loop.h"
+#include "fusiondepth/train/mono_trainer.h"
 
 namespace fd::eval {
 
@@ -60,24 +61,14 @@ void check_options(const FusedEvalOptions& o) {
 // The networks and one fused pass over a batch.
 struct Fuser {
   explicit Fuser(const FusedEvalOptions& o) : options(o), device(train::resolve_device(o.device)) {
-    auto dopt = o.depth;
-    dopt.weights.clear();
-    depth = nets::DepthNet(dopt);
-    train::NamedModules d{{"depth", depth.get()}};
-    train::load_checkpoint(o.depth_checkpoint, d, nullptr);
-    depth->to(device);
-    depth->eval();
+    depth = train::load_depth_net(o.depth, o.depth_checkpoint, device);
     mvs = nets::CascadeMvsNet(o.mvs);
     train::NamedModules m{{"mvs", mvs.get()}};
     train::load_checkpoint(o.mvs_checkpoint, m, nullptr);
     mvs->to(device);
     mvs->eval();
     runs = fusion::schedule_runs(o.fusion.view_sets);
-    mvs_reference = fusion::run_index(runs, [&] {
-      fusion::MvsRun r{0, o.fusion.view_sets[0]};
-      std::sort(r.sources.begin(), r.sources.end());
-      return r;
-    }());
+    mvs_reference = fusion::run_index(runs, fusion::make_run(0, o.fusion.view_sets[0]));
   }
 
   struct Pass {
@@ -170,10 +161,10 @@ FusedEvalResult evaluate_fused(const FusedEvalOptions& o) {
     DepthErrorOptions mvs_metric = metric;
     mvs_metric.median_scaling = false;  // the MVSNet has metric poses
     mvs_acc.add(compute_depth_errors(mvs, gt, mvs_metric));
+    // Errors where the filter took an observation (the same pixels for all three).
+    const auto refined_mask = resize_nearest(fr.refined.to(torch::kFloat32).cpu(), gt.size(0), gt.size(1));
     {
-      // Errors where the filter took an observation (the same pixels for all three).
-      const auto refined_mask = resize_nearest(fr.refined.to(torch::kFloat32).cpu(), gt.size(0), gt.size(1)) > 0.5;
-      const auto gt_refined = torch::where(refined_mask, gt, torch::zeros_like(gt));
+      const auto gt_refined = torch::where(refined_mask > 0.5, gt, torch::zeros_like(gt));
       if (((gt_refined > metric.min_depth) & (gt_refined < metric.max_depth)).any().item<bool>()) {
         DepthErrorOptions fixed = metric;
         fixed.median_scaling = false;
@@ -205,10 +196,9 @@ FusedEvalResult evaluate_fused(const FusedEvalOptions& o) {
                                 F::InterpolateFuncOptions().size(size).mode(torch::kBilinear).align_corners(false))[0];
       const double s = io::inverse_depth_scale(gt);
       const double umax = std::max(u_before.max().item<double>(), 1e-6);
-      auto mask = resize_nearest(fr.refined.to(torch::kFloat32).cpu(), gt.size(0), gt.size(1));
       auto panel = torch::cat({rgb, io::colorize_depth(gt, s), io::colorize_depth(mono * mono_errors.scale, s),
                                io::colorize_depth(mvs, s), io::colorize_depth(fused * frame.errors.scale, s),
-                               mask.unsqueeze(0).expand({3, -1, -1}),
+                               refined_mask.unsqueeze(0).expand({3, -1, -1}),
                                io::apply_colormap(u_before, 0, umax, io::Colormap::kViridis),
                                io::apply_colormap(u_after, 0, umax, io::Colormap::kViridis)},
                               1);

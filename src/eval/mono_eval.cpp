@@ -29,18 +29,6 @@ bool MonoEvalOptions::median_scaling() const {
 
 namespace {
 
-nets::DepthNet load_depth_net(const nets::DepthNetOptions& options, const std::string& checkpoint,
-                              const torch::Device& device) {
-  nets::DepthNetOptions no_imagenet = options;
-  no_imagenet.weights.clear();  // the checkpoint holds all weights
-  nets::DepthNet net(no_imagenet);
-  train::NamedModules named{{"depth", net.get()}};
-  train::load_checkpoint(checkpoint, named, nullptr);
-  net->to(device);
-  net->eval();
-  return net;
-}
-
 // Scaled disparity (inverse depth) at the network resolution for one image [1,3,H,W].
 torch::Tensor predict_inv_depth(nets::DepthNet& net, const torch::Tensor& image,
                                 const nets::DepthNetOptions& options) {
@@ -56,7 +44,7 @@ MonoEvalResult evaluate_mono(const MonoEvalOptions& o) {
   o.depth.Check();
   o.eval.Check();
   const auto device = train::resolve_device(o.device);
-  auto net = load_depth_net(o.depth, o.checkpoint, device);
+  auto net = train::load_depth_net(o.depth, o.checkpoint, device);
   data::DatasetOptions dopt = o.data;
   dopt.frame_ids = {0};
   data::KittiReadOptions read;
@@ -138,7 +126,7 @@ int64_t infer_mono_folder(const std::string& input_dir, const std::string& out_d
   std::sort(images.begin(), images.end());
   FD_CHECK_FILE(!images.empty(), "no .png/.jpg images in ", input_dir);
   const auto device = train::resolve_device(o.device);
-  auto net = load_depth_net(o.depth, o.checkpoint, device);
+  auto net = train::load_depth_net(o.depth, o.checkpoint, device);
   io::create_directories(out_dir);
   core::ProgressOptions po;
   po.unit = "img";

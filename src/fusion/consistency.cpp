@@ -287,12 +287,11 @@ Observation detail::check_consistency_tensor(const torch::Tensor& depth_t, const
                        (pc.relative_depth_error < options.max_relative_depth_error);
     const auto baseline = geometry::inverse_pose(s_from_t[i]).slice(1, 0, 3).select(2, 3);  // s's centre in t
     const auto svo = svo_inverse_depth_std(depth_t, inv_K, baseline, focal, options.pixel_noise);
-    const auto fa = agree.to(depth_t.dtype());
-    sum_inv = sum_inv + fa * torch::where(agree, 1.0 / pc.depth_reprojected.clamp_min(1e-12), torch::zeros_like(inv_t));
-    const auto e2 = torch::where(agree, pc.reprojection_error * pc.reprojection_error, torch::zeros_like(inv_t));
-    sum_tau2_svo = sum_tau2_svo + fa * torch::where(agree, svo * svo, torch::zeros_like(inv_t)) * (1.0 + e2);
-    sum_rel2 = sum_rel2 + fa * torch::where(agree, pc.relative_depth_error * pc.relative_depth_error,
-                                            torch::zeros_like(inv_t));
+    const auto zero = torch::zeros_like(inv_t);  // where(): non-finite values of rejected pixels stay out
+    sum_inv = sum_inv + torch::where(agree, 1.0 / pc.depth_reprojected.clamp_min(1e-12), zero);
+    const auto e2 = torch::where(agree, pc.reprojection_error * pc.reprojection_error, zero);
+    sum_tau2_svo = sum_tau2_svo + torch::where(agree, svo * svo, zero) * (1.0 + e2);
+    sum_rel2 = sum_rel2 + torch::where(agree, pc.relative_depth_error * pc.relative_depth_error, zero);
     count = count + agree.to(torch::kLong);
   }
   Observation o;

@@ -19,11 +19,6 @@ std::vector<int> without(std::vector<int> set, int offset) {
   return set;
 }
 
-MvsRun make_run(int ref, std::vector<int> sources) {
-  std::sort(sources.begin(), sources.end());
-  return MvsRun{ref, std::move(sources)};
-}
-
 // The runs of one view set: (0; S) first, then (s; {0} + S \ {s}) per s in the set's order.
 std::vector<MvsRun> set_runs(const std::vector<int>& set) {
   std::vector<MvsRun> runs{make_run(0, set)};
@@ -36,6 +31,11 @@ std::vector<MvsRun> set_runs(const std::vector<int>& set) {
 }
 
 }  // namespace
+
+MvsRun make_run(int ref, std::vector<int> sources) {
+  std::sort(sources.begin(), sources.end());
+  return MvsRun{ref, std::move(sources)};
+}
 
 std::vector<MvsRun> schedule_runs(const std::vector<std::vector<int>>& view_sets) {
   std::vector<MvsRun> runs;

@@ -19,6 +19,7 @@
 #include "fusiondepth/nets/depth_net.h"
 #include "fusiondepth/nets/pose_net.h"
 #include "fusiondepth/train/checkpoint.h"
+#include "fusiondepth/train/mono_trainer.h"
 
 namespace fd::train {
 
@@ -167,30 +168,24 @@ TrainResult train_fusion(const FusionTrainerOptions& o) {
     val_dataset = std::make_unique<data::KittiOdometry>(o.data, o.data.test_sequences, read);
   }
 
-  nets::DepthNetOptions depth_options = o.depth;
-  depth_options.weights.clear();  // the stage-1 checkpoint holds all weights
-  nets::DepthNet depth(depth_options);
-  nets::PoseNet pose{nullptr};
+  auto depth = load_depth_net(o.depth, o.fusion.depth_checkpoint, device);  // the loop sets train mode
   NamedModules stage1{{"depth", depth.get()}};
+  nets::PoseNet pose{nullptr};
   if (o.pose.source == "posenet") {
     auto pn = o.pose_net;
     pn.weights.clear();
     pose = nets::PoseNet(pn);
+    NamedModules p{{"pose", pose.get()}};
+    load_checkpoint(o.fusion.depth_checkpoint, p, nullptr);
+    pose->to(device);
     stage1.emplace_back("pose", pose.get());
   }
-  load_checkpoint(o.fusion.depth_checkpoint, stage1, nullptr);
-  depth->to(device);
   // The filter's prior during training: the frozen stage-1 DepthNet (default) or the online one.
   nets::DepthNet prior{nullptr};
   if (o.fusion.training_prior == "pretrained") {
-    prior = nets::DepthNet(depth_options);
-    NamedModules p{{"depth", prior.get()}};
-    load_checkpoint(o.fusion.depth_checkpoint, p, nullptr);
-    prior->to(device);
-    prior->eval();
+    prior = load_depth_net(o.depth, o.fusion.depth_checkpoint, device);
     for (auto& t : prior->parameters()) t.set_requires_grad(false);
   }
-  if (pose) pose->to(device);
 
   nets::CascadeMvsNet mvs(o.mvs);
   NamedModules mvs_named{{"mvs", mvs.get()}};
@@ -255,19 +250,9 @@ TrainResult train_fusion(const FusionTrainerOptions& o) {
       }
     }
     const auto& b = aug.batch;
-    const auto& target_input = aug.inputs[b.slot(0)];
-    const auto out = depth->forward(target_input);
-    losses::MonoLossInputs in;
-    in.target = b.image(0);
-    in.disp = out.disp;
-    in.K = b.K;
-    in.inv_K = b.inv_K;
-    for (int f : o.mono_frame_ids) {
-      in.sources.push_back(b.image(f));
-      in.src_from_tgt.push_back(o.pose.source == "gt" ? b.src_from_tgt(f)
-                                                      : pose->forward(target_input, aug.inputs[b.slot(f)], f));
-    }
-    const auto mono = losses::mono_loss(in, o.loss);
+    const auto out = depth->forward(aug.inputs[b.slot(0)]);
+    const auto mono = losses::mono_loss(
+        mono_loss_inputs(aug, o.mono_frame_ids, out.disp, o.pose.source, pose ? pose.get() : nullptr), o.loss);
 
     // The fusion, without gradients, from the prior's depth and uncertainty (the frozen stage-1
     // DepthNet on the un-jittered, possibly flipped target, or the network being trained).

@@ -8,6 +8,7 @@
 #include "fusiondepth/core/runtime.h"
 #include "fusiondepth/data/kitti_odometry.h"
 #include "fusiondepth/nets/depth_net.h"
+#include "fusiondepth/train/checkpoint.h"
 #include "fusiondepth/nets/pose_net.h"
 
 namespace fd::train {
@@ -21,6 +22,38 @@ void MonoTrainerOptions::Check() const {
   loss.Check();
   train.Check();
   FD_CHECK_ARG(data.frame_ids.size() >= 2, "data.frame_ids needs at least one source frame besides 0");
+}
+
+losses::MonoLossInputs mono_loss_inputs(const data::AugmentedBatch& aug, const std::vector<int>& source_ids,
+                                        std::vector<torch::Tensor> disp, const std::string& pose_source,
+                                        nets::PoseNetImpl* pose) {
+  const auto& b = aug.batch;
+  const auto& target_input = aug.inputs[b.slot(0)];
+  FD_CHECK_ARG(pose_source == "gt" || pose != nullptr, "mono_loss_inputs: pose source '", pose_source,
+               "' needs a PoseNet");
+  losses::MonoLossInputs in;
+  in.target = b.image(0);
+  in.disp = std::move(disp);
+  in.K = b.K;
+  in.inv_K = b.inv_K;
+  for (int f : source_ids) {
+    in.sources.push_back(b.image(f));
+    in.src_from_tgt.push_back(pose_source == "gt" ? b.src_from_tgt(f)
+                                                  : pose->forward(target_input, aug.inputs[b.slot(f)], f));
+  }
+  return in;
+}
+
+nets::DepthNet load_depth_net(const nets::DepthNetOptions& options, const std::string& checkpoint,
+                              const torch::Device& device) {
+  nets::DepthNetOptions no_imagenet = options;
+  no_imagenet.weights.clear();  // the checkpoint holds all weights
+  nets::DepthNet net(no_imagenet);
+  NamedModules named{{"depth", net.get()}};
+  load_checkpoint(checkpoint, named, nullptr);
+  net->to(device);
+  net->eval();
+  return net;
 }
 
 TrainResult train_mono(const MonoTrainerOptions& o) {
@@ -68,20 +101,13 @@ TrainResult train_mono(const MonoTrainerOptions& o) {
       aug.batch = batch;
       aug.inputs = batch.images;
     }
-    const auto& b = aug.batch;
-    const auto& target_input = aug.inputs[b.slot(0)];
-    losses::MonoLossInputs in;
-    in.target = b.image(0);
-    in.disp = depth->forward(target_input).disp;
-    in.K = b.K;
-    in.inv_K = b.inv_K;
-    for (int f : b.frame_ids) {
-      if (f == 0) continue;
-      in.sources.push_back(b.image(f));
-      in.src_from_tgt.push_back(o.pose.source == "gt" ? b.src_from_tgt(f)
-                                                      : pose->forward(target_input, aug.inputs[b.slot(f)], f));
+    std::vector<int> sources;
+    for (int f : aug.batch.frame_ids) {
+      if (f != 0) sources.push_back(f);
     }
-    const auto loss = losses::mono_loss(in, o.loss);
+    const auto disp = depth->forward(aug.inputs[aug.batch.slot(0)]).disp;
+    const auto loss =
+        losses::mono_loss(mono_loss_inputs(aug, sources, disp, o.pose.source, pose ? pose.get() : nullptr), o.loss);
     StepOutput out;
     out.loss = loss.total;
     out.metrics = {loss.reprojection.empty() ? 0.0 : loss.reprojection[0].item<double>(), loss.automask_fraction};

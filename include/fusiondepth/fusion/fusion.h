@@ -30,6 +30,9 @@ struct MvsRun {
   bool operator==(const MvsRun& o) const { return ref == o.ref && sources == o.sources; }
 };
 
+// A run with its sources sorted (the form schedule_runs and run_index use).
+MvsRun make_run(int ref, std::vector<int> sources);
+
 // The distinct runs the view sets need, each once (a run shared by several view sets is computed
 // once). The paper's four sets of two views need 12 runs.
 std::vector<MvsRun> schedule_runs(const std::vector<std::vector<int>>& view_sets);
