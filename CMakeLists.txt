@@ -29,8 +29,10 @@ endif()
 # ---------------------------------------------------------------------------------------------
 # Library
 set(FD_SOURCES
+  src/core/check.cpp
   src/core/progress.cpp
   src/core/runtime.cpp
+  src/core/signals.cpp
   src/config/config.cpp
   src/data/options.cpp
   src/nets/options.cpp

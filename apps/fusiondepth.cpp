@@ -9,6 +9,7 @@
 
 #include "commands.h"
 #include "fusiondepth/core/runtime.h"
+#include "fusiondepth/core/signals.h"
 
 int main(int argc, char** argv) {
   CLI::App app{"FusionDepth: self-supervised monocular depth refined by multi-view stereo through "
@@ -44,6 +45,9 @@ int main(int argc, char** argv) {
       if (sub->parsed()) return run();
     }
     return 1;
+  } catch (const fd::core::Interrupted& e) {
+    std::fprintf(stderr, "fusiondepth: %s\n", e.what());
+    return 128 + e.signal();
   } catch (const c10::Error& e) {
     // TORCH_CHECK failures: the message without LibTorch's C++ backtrace, on one line.
     std::string msg = e.what_without_backtrace();

@@ -14,6 +14,7 @@ PACKAGES=(
   libgoogle-perftools-dev  # tcmalloc_minimal
   libopencv-dev libeigen3-dev libyaml-cpp-dev libcli11-dev
   libgtest-dev libgmock-dev libbenchmark-dev
+  clang libclang-rt-14-dev   # scripts/fuzz.sh: libFuzzer, ASan, UBSan
 )
 
 missing=()

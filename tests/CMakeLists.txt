@@ -39,6 +39,16 @@ gtest_discover_tests(fusiondepth_tests DISCOVERY_MODE PRE_TEST DISCOVERY_TIMEOUT
 add_test(NAME cli.make_synthetic_evaluate
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli_test.sh $<TARGET_FILE:fusiondepth_cli>
                  ${CMAKE_CURRENT_BINARY_DIR}/cli_work)
+# Reliability: malformed input of every kind -> one-line errors; SIGKILL/SIGTERM/full disk during
+# training -> exact resume and errors naming the file.
+add_test(NAME cli.bad_input
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/bad_input_test.sh $<TARGET_FILE:fusiondepth_cli>
+                 ${CMAKE_CURRENT_BINARY_DIR}/bad_input_work ${PROJECT_SOURCE_DIR})
+add_test(NAME cli.faults
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/fault_test.sh $<TARGET_FILE:fusiondepth_cli>
+                 ${CMAKE_CURRENT_BINARY_DIR}/fault_work ${PROJECT_SOURCE_DIR})
+# COST: start these first, they are the longest.
+set_tests_properties(cli.bad_input cli.faults PROPERTIES TIMEOUT 600 COST 1000)
 
 # Packaging: a tiny consumer project finds the package from the install tree and the build tree.
 foreach(route install build)
@@ -49,4 +59,18 @@ foreach(route install build)
                    -DGENERATOR=${CMAKE_GENERATOR}
                    -P ${CMAKE_CURRENT_SOURCE_DIR}/package_test.cmake)
   set_tests_properties(package.find_package_${route} PROPERTIES TIMEOUT 900)
+endforeach()
+
+# The fuzz corpus (seeds and every crash found by scripts/fuzz.sh) replayed through the parsers.
+add_executable(fusiondepth_fuzz_replay ${PROJECT_SOURCE_DIR}/fuzz/fuzz_parsers.cpp
+                                       ${PROJECT_SOURCE_DIR}/fuzz/replay_main.cpp)
+target_link_libraries(fusiondepth_fuzz_replay PRIVATE fusiondepth)
+target_compile_options(fusiondepth_fuzz_replay PRIVATE -fPIC)
+if(FD_USE_PCH)
+  target_precompile_headers(fusiondepth_fuzz_replay REUSE_FROM fusiondepth)
+endif()
+foreach(target calib poses times pfm npy png dtu_cam dtu_pair config)
+  add_test(NAME fuzz.replay_${target}
+           COMMAND fusiondepth_fuzz_replay ${PROJECT_SOURCE_DIR}/fuzz/corpus/${target})
+  set_tests_properties(fuzz.replay_${target} PROPERTIES ENVIRONMENT "FD_FUZZ_TARGET=${target}")
 endforeach()

@@ -33,6 +33,7 @@ void visit(V& v, data::DatasetOptions& o) {
   v.field("intrinsics", o.intrinsics);
   v.field("depth_dir", o.depth_dir);
   v.field("num_workers", o.num_workers);
+  v.field("skip_bad_frames", o.skip_bad_frames);
 }
 
 template <typename V>
@@ -183,7 +184,7 @@ int64_t to_int(const std::string& text, const std::string& key) {
   errno = 0;
   const long long v = std::strtoll(text.c_str(), &end, 10);
   FD_CHECK_ARG(!text.empty() && end != text.c_str() && *end == '\0' && errno != ERANGE,
-               "config key '", key, "': expected an integer, got '", text, "'");
+               "config key '", key, "': expected an integer, got '", core::printable(text), "'");
   return v;
 }
 
@@ -193,14 +194,14 @@ double to_double(const std::string& text, const std::string& key) {
   const double v = std::strtod(text.c_str(), &end);
   FD_CHECK_ARG(!text.empty() && end != text.c_str() && *end == '\0' && errno != ERANGE &&
                    std::isfinite(v),
-               "config key '", key, "': expected a number, got '", text, "'");
+               "config key '", key, "': expected a number, got '", core::printable(text), "'");
   return v;
 }
 
 bool to_bool(const std::string& text, const std::string& key) {
   if (text == "true" || text == "True" || text == "TRUE") return true;
   if (text == "false" || text == "False" || text == "FALSE") return false;
-  FD_CHECK_ARG(false, "config key '", key, "': expected true or false, got '", text, "'");
+  FD_CHECK_ARG(false, "config key '", key, "': expected true or false, got '", core::printable(text), "'");
   return false;
 }
 
@@ -221,7 +222,7 @@ void convert(const YAML::Node& n, const std::string& key, uint64_t& out) {
   errno = 0;
   const unsigned long long v = std::strtoull(text.c_str(), &end, 10);
   FD_CHECK_ARG(!text.empty() && text[0] != '-' && end != text.c_str() && *end == '\0' && errno != ERANGE,
-               "config key '", key, "': expected a non-negative integer, got '", text, "'");
+               "config key '", key, "': expected a non-negative integer, got '", core::printable(text), "'");
   out = v;
 }
 void convert(const YAML::Node& n, const std::string& key, double& out) {
@@ -311,7 +312,7 @@ class Reader {
       if (frame.seen.count(name) == 0) {
         std::string known;
         for (const auto& s : frame.seen) known += (known.empty() ? "" : ", ") + s;
-        FD_CHECK_ARG(false, source_, ": unknown config key '", frame.prefix, name, "' (known here: ",
+        FD_CHECK_ARG(false, source_, ": unknown config key '", core::printable(frame.prefix + name), "' (known here: ",
                      known, ")");
       }
     }

@@ -2,6 +2,7 @@
 
 #include <torch/torch.h>
 
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 
@@ -75,24 +76,28 @@ DtuCamera read_dtu_camera(const std::string& path) {
 std::vector<std::vector<int>> read_dtu_pairs(const std::string& path) {
   const auto lines = io::read_lines(path);
   FD_CHECK_FILE(!lines.empty(), path, ": empty pair file");
+  // Integers in [lo, hi) only: a huge or fractional number in the file must not reach a cast.
+  auto is_index = [](double v, double lo, double hi) { return v >= lo && v < hi && v == std::floor(v); };
+  constexpr double kMaxViews = 1e6;
   const auto count = io::parse_numbers(lines[0], path, 1);
-  FD_CHECK_FILE(count.size() == 1 && count[0] >= 1, path, ":1: expected the number of views");
+  FD_CHECK_FILE(count.size() == 1 && is_index(count[0], 1, kMaxViews), path, ":1: expected the number of views");
   const int n = static_cast<int>(count[0]);
-  FD_CHECK_FILE(static_cast<int>(lines.size()) >= 1 + 2 * n, path, ": expected ", n, " views, file too short");
+  FD_CHECK_FILE(lines.size() >= 1 + 2 * static_cast<size_t>(n), path, ": expected ", n, " views, file too short");
   std::vector<std::vector<int>> pairs(static_cast<size_t>(n));
   for (int i = 0; i < n; ++i) {
     const int line_ref = 2 + 2 * i, line_src = 3 + 2 * i;
     const auto ref = io::parse_numbers(lines[static_cast<size_t>(line_ref - 1)], path, line_ref);
     const auto src = io::parse_numbers(lines[static_cast<size_t>(line_src - 1)], path, line_src);
-    FD_CHECK_FILE(ref.size() == 1 && static_cast<int>(ref[0]) >= 0 && static_cast<int>(ref[0]) < n, path, ":",
-                  line_ref, ": expected a view index in [0, ", n, ")");
-    FD_CHECK_FILE(!src.empty() && src.size() == 1 + 2 * static_cast<size_t>(src[0]), path, ":", line_src,
-                  ": expected 'count view score ...'");
+    FD_CHECK_FILE(ref.size() == 1 && is_index(ref[0], 0, n), path, ":", line_ref,
+                  ": expected a view index in [0, ", n, ")");
+    FD_CHECK_FILE(!src.empty() && is_index(src[0], 0, kMaxViews) &&
+                      src.size() == 1 + 2 * static_cast<size_t>(src[0]),
+                  path, ":", line_src, ": expected 'count view score ...'");
     auto& list = pairs[static_cast<size_t>(ref[0])];
     for (size_t j = 0; j < static_cast<size_t>(src[0]); ++j) {
-      const int v = static_cast<int>(src[1 + 2 * j]);
-      FD_CHECK_FILE(v >= 0 && v < n, path, ":", line_src, ": source view ", v, " out of range");
-      list.push_back(v);
+      FD_CHECK_FILE(is_index(src[1 + 2 * j], 0, n), path, ":", line_src, ": source view ", src[1 + 2 * j],
+                    " out of range [0, ", n, ")");
+      list.push_back(static_cast<int>(src[1 + 2 * j]));
     }
   }
   return pairs;

@@ -133,27 +133,62 @@ KittiOdometry::KittiOdometry(const DatasetOptions& options, const std::vector<st
     const auto times = read_times(times_path);
     seq.num_frames = static_cast<int>(times.size());
     FD_CHECK_FILE(seq.num_frames > 0, times_path, ": no timestamps");
-    // Every frame listed in times.txt must have its image (and GT depth when requested).
+    // Every frame listed in times.txt must have its image (and GT depth when requested). Headers
+    // only (signature, IHDR, IEND): a missing, empty, truncated or non-PNG file, or one of another
+    // size or type, fails here with its path rather than hours into training (or, with
+    // data.skip_bad_frames, drops that frame).
     const fs::path image_dir = fs::path(seq.dir) / "image_2";
     io::require_exists(image_dir.string(), "image folder");
-    int64_t images = 0;
-    for (const auto& entry : fs::directory_iterator(image_dir)) {
-      if (entry.path().extension() == ".png") ++images;
+    const bool skip = options_.skip_bad_frames;
+    if (!skip) {
+      int64_t images = 0;
+      for (const auto& entry : fs::directory_iterator(image_dir)) {
+        if (entry.path().extension() == ".png") ++images;
+      }
+      FD_CHECK_FILE(images == seq.num_frames, image_dir.string(), ": ", images, " images but ",
+                    times_path, " lists ", seq.num_frames, " frames");
     }
-    FD_CHECK_FILE(images == seq.num_frames, image_dir.string(), ": ", images, " images but ",
-                  times_path, " lists ", seq.num_frames, " frames");
+    io::PngInfo first;
+    int first_frame = -1;
+    std::vector<bool> bad(static_cast<size_t>(seq.num_frames), false);
+    int num_bad = 0;
+    std::string first_bad;
     for (int f = 0; f < seq.num_frames; ++f) {
-      io::require_exists((image_dir / (frame_name(f) + ".png")).string(), "image");
-      if (read_options_.load_depth) {
-        io::require_exists((fs::path(seq.dir) / options_.depth_dir / (frame_name(f) + ".png")).string(),
-                           "ground-truth depth");
+      try {
+        const auto image_path = (image_dir / (frame_name(f) + ".png")).string();
+        io::require_exists(image_path, "image");
+        const auto info = io::read_png_info(image_path);
+        FD_CHECK_FILE(info.bit_depth == 8 && info.channels != 2, "image ", image_path,
+                      " must be an 8-bit grey, RGB or RGBA PNG, found ", info.bit_depth, "-bit with ",
+                      info.channels, " channel(s)");
+        if (first_frame < 0) first = info, first_frame = f;
+        FD_CHECK_FILE(info.width == first.width && info.height == first.height, "image ", image_path, " is ",
+                      info.width, "x", info.height, " but ", frame_name(first_frame), ".png of the sequence is ",
+                      first.width, "x", first.height);
+        if (read_options_.load_depth) {
+          const auto depth_path = (fs::path(seq.dir) / options_.depth_dir / (frame_name(f) + ".png")).string();
+          io::require_exists(depth_path, "ground-truth depth");
+          const auto depth = io::read_png_info(depth_path);
+          FD_CHECK_FILE(depth.bit_depth == 16 && depth.channels == 1, "ground-truth depth ", depth_path,
+                        " must be a 16-bit single-channel PNG (depth * 256), found ", depth.bit_depth,
+                        "-bit with ", depth.channels, " channel(s)");
+        }
+      } catch (const core::FileError& e) {
+        if (!skip) throw;
+        bad[static_cast<size_t>(f)] = true;
+        if (num_bad++ == 0) first_bad = e.what();
       }
     }
-    const auto size = io::read_image_size((image_dir / (frame_name(0) + ".png")).string());
-    seq.image_width = size.width;
-    seq.image_height = size.height;
+    FD_CHECK_FILE(first_frame >= 0, image_dir.string(), ": no readable image among the ", seq.num_frames,
+                  " frames of ", times_path, num_bad > 0 ? " (first problem: " + first_bad + ")" : "");
+    if (num_bad > 0) {
+      std::fprintf(stderr, "data: sequence %s: skipped %d bad frame(s) of %d (data.skip_bad_frames); first: %s\n",
+                   id.c_str(), num_bad, seq.num_frames, first_bad.c_str());
+    }
+    seq.image_width = first.width;
+    seq.image_height = first.height;
     if (options_.intrinsics == "calib") {
-      seq.K = geometry::scale_intrinsics(seq.calib.K(2).to(torch::kFloat32), size.width, size.height,
+      seq.K = geometry::scale_intrinsics(seq.calib.K(2).to(torch::kFloat32), first.width, first.height,
                                          options_.width, options_.height);
     } else {
       seq.K = geometry::monodepth2_kitti_intrinsics(options_.width, options_.height);
@@ -170,7 +205,11 @@ KittiOdometry::KittiOdometry(const DatasetOptions& options, const std::vector<st
                     " (needed for ground-truth poses)");
     }
     const size_t s = sequences_.size();
-    for (int f = -min_offset; f < seq.num_frames - max_offset; ++f) items_.push_back({s, f});
+    for (int f = -min_offset; f < seq.num_frames - max_offset; ++f) {
+      const bool usable = std::none_of(options_.frame_ids.begin(), options_.frame_ids.end(),
+                                       [&](int offset) { return bad[static_cast<size_t>(f + offset)]; });
+      if (usable) items_.push_back({s, f});
+    }
     sequences_.push_back(std::move(seq));
   }
   // Batches hold poses for all samples or none: when only some sequences have poses (and none
@@ -180,8 +219,14 @@ KittiOdometry::KittiOdometry(const DatasetOptions& options, const std::vector<st
   if (!all_poses) {
     for (auto& s : sequences_) s.world_from_cam2 = torch::Tensor();
   }
-  FD_CHECK_ARG(!items_.empty(), "no frame of sequences at ", options_.root,
-               " has all neighbours of data.frame_ids inside its sequence");
+  if (items_.empty()) {
+    std::string lengths;
+    for (const auto& seq : sequences_) {
+      lengths += (lengths.empty() ? "" : ", ") + seq.id + " (" + std::to_string(seq.num_frames) + " frames)";
+    }
+    FD_CHECK_ARG(false, "no frame of sequence ", lengths, " at ", options_.root, " has all neighbours t",
+                 min_offset, "..t+", max_offset, " of data.frame_ids (fusion.view_sets for train_fusion) inside its sequence");
+  }
 }
 
 Sample KittiOdometry::get(size_t index) const {

@@ -22,6 +22,7 @@
 
 #include "fusiondepth/core/check.h"
 #include "fusiondepth/core/progress.h"
+#include "fusiondepth/io/text.h"
 
 namespace fd::data {
 namespace {
@@ -54,11 +55,7 @@ void make_dirs(const std::string& path) {
 
 // Writes bytes to path (binary), checking open, write and close.
 void write_bytes(const std::string& path, const void* data, size_t size) {
-  std::FILE* file = std::fopen(path.c_str(), "wb");
-  FD_CHECK_FILE(file != nullptr, "cannot open ", path, " for writing: ", std::strerror(errno));
-  const bool written = size == 0 || std::fwrite(data, 1, size, file) == size;
-  const bool closed = std::fclose(file) == 0;
-  FD_CHECK_FILE(written && closed, "cannot write ", path);
+  io::write_file_atomic(path, std::string(static_cast<const char*>(data), size), /*durable=*/false);
 }
 
 void write_text(const std::string& path, const std::string& text) {
@@ -66,13 +63,15 @@ void write_text(const std::string& path, const std::string& text) {
 }
 
 void write_png(const std::string& path, const cv::Mat& image) {
+  std::vector<uchar> bytes;
   bool ok = false;
   try {
-    ok = cv::imwrite(path, image);
+    ok = cv::imencode(".png", image, bytes);
   } catch (const cv::Exception& e) {
     FD_CHECK_FILE(false, "cannot write ", path, ": ", e.what());
   }
-  FD_CHECK_FILE(ok, "cannot write ", path);
+  FD_CHECK_FILE(ok, "cannot write ", path, ": PNG encoding failed");
+  write_bytes(path, bytes.data(), bytes.size());
 }
 
 // Numbers in "%e" separated by single spaces.

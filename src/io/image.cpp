@@ -2,7 +2,10 @@
 
 #include <torch/torch.h>
 
+#include <cctype>
+#include <cstring>
 #include <filesystem>
+#include <fstream>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
@@ -15,6 +18,11 @@ namespace {
 
 cv::Mat imread_checked(const std::string& path, int flags) {
   FD_CHECK_FILE(std::filesystem::exists(path), "image not found: ", path);
+  // A PNG's header and end are checked first: a clearer message for a truncated or foreign file,
+  // and no libpng complaint on stderr besides ours.
+  std::string ext = std::filesystem::path(path).extension().string();
+  for (auto& c : ext) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  if (ext == ".png") read_png_info(path);
   cv::Mat image;
   try {
     image = cv::imread(path, flags);
@@ -28,16 +36,64 @@ cv::Mat imread_checked(const std::string& path, int flags) {
 void imwrite_checked(const std::string& path, const cv::Mat& image) {
   const std::filesystem::path p(path);
   if (p.has_parent_path()) create_directories(p.parent_path().string());
+  // Encoded in memory and written by write_file_atomic: cv::imwrite does not report a failed
+  // flush (a full disk) and leaves a torn file under the final name.
+  std::vector<uchar> bytes;
   bool ok = false;
   try {
-    ok = cv::imwrite(path, image);
+    ok = cv::imencode(p.extension().string(), image, bytes);
   } catch (const cv::Exception& e) {
     FD_CHECK_FILE(false, "cannot write image ", path, ": ", e.what());
   }
-  FD_CHECK_FILE(ok, "cannot write image ", path);
+  FD_CHECK_FILE(ok, "cannot write image ", path, ": encoding failed");
+  write_file_atomic(path, std::string(bytes.begin(), bytes.end()), /*durable=*/false);
 }
 
 }  // namespace
+
+PngInfo read_png_info(const std::string& path) {
+  std::ifstream in(path, std::ios::binary | std::ios::ate);
+  FD_CHECK_FILE(in.good(), "cannot open image ", path, ": ",
+                std::filesystem::exists(path) ? "file is not readable" : "file not found");
+  const auto size = static_cast<int64_t>(in.tellg());
+  FD_CHECK_FILE(size > 0, "image ", path, " is empty");
+  unsigned char head[33] = {};
+  in.seekg(0);
+  in.read(reinterpret_cast<char*>(head), sizeof(head));
+  static const unsigned char kSignature[8] = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n'};
+  FD_CHECK_FILE(in.gcount() >= 8 && std::memcmp(head, kSignature, 8) == 0, "image ", path,
+                " is not a PNG file (wrong signature)");
+  FD_CHECK_FILE(in.gcount() == 33 && std::memcmp(head + 12, "IHDR", 4) == 0, "image ", path,
+                " is truncated or corrupt (no IHDR header)");
+  auto be32 = [&](int at) {
+    return (uint32_t{head[at]} << 24) | (uint32_t{head[at + 1]} << 16) | (uint32_t{head[at + 2]} << 8) |
+           uint32_t{head[at + 3]};
+  };
+  PngInfo info;
+  const uint32_t width = be32(16), height = be32(20);
+  FD_CHECK_FILE(width > 0 && height > 0 && width < (1u << 20) && height < (1u << 20), "image ", path,
+                " has an invalid size ", width, "x", height, " in its header");
+  info.width = static_cast<int>(width);
+  info.height = static_cast<int>(height);
+  info.bit_depth = head[24];
+  switch (head[25]) {
+    case 0: info.channels = 1; break;
+    case 2: info.channels = 3; break;
+    case 3: info.channels = 3; break;
+    case 4: info.channels = 2; break;
+    case 6: info.channels = 4; break;
+    default: FD_CHECK_FILE(false, "image ", path, " has an invalid PNG colour type ", int{head[25]});
+  }
+  // A PNG ends with the 12-byte IEND chunk: length 0, "IEND", CRC ae 42 60 82.
+  static const unsigned char kIend[12] = {0, 0, 0, 0, 'I', 'E', 'N', 'D', 0xae, 0x42, 0x60, 0x82};
+  unsigned char tail[12] = {};
+  FD_CHECK_FILE(size >= 33 + 12, "image ", path, " is truncated (", size, " bytes)");
+  in.seekg(size - 12);
+  in.read(reinterpret_cast<char*>(tail), sizeof(tail));
+  FD_CHECK_FILE(in.gcount() == 12 && std::memcmp(tail, kIend, 12) == 0, "image ", path,
+                " is truncated (no IEND chunk at the end of its ", size, " bytes)");
+  return info;
+}
 
 ImageSize read_image_size(const std::string& path) {
   const cv::Mat image = imread_checked(path, cv::IMREAD_UNCHANGED);

@@ -83,7 +83,7 @@ torch::Tensor read_npy(const std::string& path) {
     if (descr == d.descr || (descr.size() == 3 && descr[0] == '=' && descr.substr(1) == std::string(d.descr).substr(1)))
       info = &d;
   }
-  FD_CHECK_FILE(info != nullptr, "unsupported .npy dtype '", descr, "' in ", path,
+  FD_CHECK_FILE(info != nullptr, "unsupported .npy dtype '", core::printable(descr), "' in ", path,
                 " (expected <f4, <f8, <i4, <i8, |u1, <u2 or |b1)");
   std::vector<int64_t> shape;
   std::stringstream shape_stream(header_field(header, "shape", path));
@@ -93,7 +93,7 @@ torch::Tensor read_npy(const std::string& path) {
     try {
       shape.push_back(std::stoll(item));
     } catch (const std::exception&) {
-      FD_CHECK_FILE(false, "malformed .npy shape in ", path, ": '", item, "'");
+      FD_CHECK_FILE(false, "malformed .npy shape in ", path, ": '", core::printable(item), "'");
     }
     FD_CHECK_FILE(shape.back() >= 0, "negative dimension in .npy shape: ", path);
   }
@@ -108,14 +108,15 @@ torch::Tensor read_npy(const std::string& path) {
                 " bytes, found ", data.size() - payload);
   if (std::string(info->descr) == "<u2") {
     std::vector<uint16_t> values(static_cast<size_t>(count));
-    std::memcpy(values.data(), data.data() + payload, values.size() * 2);
+    if (count > 0) std::memcpy(values.data(), data.data() + payload, values.size() * 2);
     auto out = torch::empty(shape, torch::kInt32);
     auto* p = out.data_ptr<int32_t>();
     for (size_t i = 0; i < values.size(); ++i) p[i] = values[i];
     return out;
   }
   auto out = torch::empty(shape, info->type);
-  std::memcpy(out.data_ptr(), data.data() + payload, static_cast<size_t>(count * info->size));
+  // An empty array (a 0 in the shape) has no storage: memcpy of nothing to null is still UB.
+  if (count > 0) std::memcpy(out.data_ptr(), data.data() + payload, static_cast<size_t>(count * info->size));
   return out;
 }
 

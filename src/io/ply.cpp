@@ -78,13 +78,13 @@ PointCloud read_ply(const std::string& path) {
   }
   FD_CHECK_FILE(n >= 0, "PLY file has no vertex element (or a negative count): ", path);
   FD_CHECK_FILE(format == "binary_little_endian" || format == "ascii",
-                "unsupported PLY format '", format, "' in ", path);
+                "unsupported PLY format '", core::printable(format), "' in ", path);
   auto type_size = [&](const std::string& t) -> size_t {
     if (t == "float" || t == "float32" || t == "int" || t == "uint" || t == "int32") return 4;
     if (t == "double" || t == "float64") return 8;
     if (t == "uchar" || t == "uint8" || t == "char" || t == "int8") return 1;
     if (t == "short" || t == "ushort" || t == "int16" || t == "uint16") return 2;
-    FD_CHECK_FILE(false, "unsupported PLY property type '", t, "' in ", path);
+    FD_CHECK_FILE(false, "unsupported PLY property type '", core::printable(t), "' in ", path);
     return 0;
   };
   int ix = -1, iy = -1, iz = -1, ir = -1, ig = -1, ib = -1;

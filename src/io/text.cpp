@@ -41,13 +41,13 @@ std::vector<double> parse_numbers(const std::string& text, const std::string& pa
     errno = 0;
     const double v = std::strtod(token.c_str(), &end);
     FD_CHECK_FILE(end != token.c_str() && *end == '\0' && errno != ERANGE && std::isfinite(v), path,
-                  ":", line, ": expected a number, got '", token, "'");
+                  ":", line, ": expected a number, got '", core::printable(token), "'");
     values.push_back(v);
   }
   return values;
 }
 
-void write_file_atomic(const std::string& path, const std::string& content) {
+void write_file_atomic(const std::string& path, const std::string& content, bool durable) {
   const fs::path target(path);
   if (target.has_parent_path()) create_directories(target.parent_path().string());
   static std::atomic<uint64_t> counter{0};
@@ -66,7 +66,7 @@ void write_file_atomic(const std::string& path, const std::string& content) {
     }
     written += static_cast<size_t>(n);
   }
-  const bool synced = ::fsync(fd) == 0;
+  const bool synced = !durable || ::fsync(fd) == 0;
   const int sync_err = errno;
   const bool closed = ::close(fd) == 0;
   if (!synced || !closed) {

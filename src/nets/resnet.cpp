@@ -17,6 +17,7 @@
 #include <utility>
 
 #include "fusiondepth/core/check.h"
+#include "fusiondepth/io/text.h"
 
 namespace fd::nets {
 
@@ -637,17 +638,7 @@ void save_resnet_weights(const ResNetEncoder& encoder, const std::string& path) 
   for (const auto& item : encoder->named_parameters()) dict.insert(item.key(), item.value().detach());
   for (const auto& item : encoder->named_buffers()) dict.insert(item.key(), item.value().detach());
   const std::vector<char> bytes = torch::pickle_save(c10::IValue(dict));
-  const std::string tmp = path + ".tmp";
-  {
-    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-    FD_CHECK_FILE(out.good(), path, ": cannot write the weights file");
-    out.write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
-    out.close();
-    FD_CHECK_FILE(out.good(), path, ": cannot write the weights file");
-  }
-  std::error_code ec;
-  std::filesystem::rename(tmp, path, ec);
-  FD_CHECK_FILE(!ec, path, ": cannot write the weights file (", ec.message(), ")");
+  io::write_file_atomic(path, std::string(bytes.begin(), bytes.end()));
 }
 
 }  // namespace fd::nets

@@ -4,7 +4,10 @@
 
 #include <ATen/CPUGeneratorImpl.h>
 
+#include <csignal>
+#include <cstdlib>
 #include <filesystem>
+#include <fstream>
 #include <limits>
 #include <sstream>
 
@@ -12,6 +15,24 @@
 #include "fusiondepth/io/text.h"
 
 namespace fd::train {
+
+namespace {
+
+// Fault injection for the crash tests: FUSIONDEPTH_FAULT_KILL_IN_CHECKPOINT=N makes the Nth
+// checkpoint write of this process write half of its bytes to the temporary file and then die
+// with SIGKILL, as a machine losing power mid-write would.
+void maybe_die_while_writing(const std::string& path, const std::string& bytes) {
+  static int writes = 0;
+  ++writes;
+  const char* value = std::getenv("FUSIONDEPTH_FAULT_KILL_IN_CHECKPOINT");
+  if (value == nullptr || std::atoi(value) != writes) return;
+  std::ofstream out(path + ".tmp.fault", std::ios::binary);
+  out.write(bytes.data(), static_cast<std::streamsize>(bytes.size() / 2));
+  out.flush();
+  std::raise(SIGKILL);
+}
+
+}  // namespace
 
 void save_checkpoint(const std::string& path, const NamedModules& modules,
                      torch::optim::Optimizer* optimizer, const TrainState& state) {
@@ -34,7 +55,9 @@ void save_checkpoint(const std::string& path, const NamedModules& modules,
   archive.write("state.cpu_rng", at::detail::getDefaultCPUGenerator().get_state());
   std::ostringstream buffer;
   archive.save_to(buffer);
-  io::write_file_atomic(path, buffer.str());
+  const std::string bytes = buffer.str();
+  maybe_die_while_writing(path, bytes);
+  io::write_file_atomic(path, bytes);
 }
 
 TrainState load_checkpoint(const std::string& path, const NamedModules& modules,

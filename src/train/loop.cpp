@@ -2,15 +2,22 @@
 
 #include <torch/torch.h>
 
+#include <fcntl.h>
+#include <sys/file.h>
+#include <unistd.h>
+
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cerrno>
 #include <cstdio>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 
 #include "fusiondepth/core/check.h"
 #include "fusiondepth/core/progress.h"
+#include "fusiondepth/core/signals.h"
 #include "fusiondepth/data/loader.h"
 #include "fusiondepth/io/text.h"
 
@@ -78,6 +85,30 @@ void prune_checkpoints(const fs::path& dir, int keep) {
   for (size_t i = 0; i + static_cast<size_t>(keep) < found.size(); ++i) fs::remove(found[i].second);
 }
 
+// An exclusive flock on out_dir/.lock for the lifetime of the run: two runs writing one folder
+// would interleave their checkpoints and logs. The kernel releases it when the holder dies.
+class DirLock {
+ public:
+  explicit DirLock(const fs::path& dir) {
+    const auto path = (dir / ".lock").string();
+    fd_ = ::open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
+    FD_CHECK_FILE(fd_ >= 0, "cannot create ", path, ": ", std::strerror(errno));
+    if (::flock(fd_, LOCK_EX | LOCK_NB) != 0) {
+      const int err = errno;
+      ::close(fd_);
+      FD_CHECK_FILE(err != EWOULDBLOCK, "another fusiondepth run is using ", dir.string(), " (it holds ", path,
+                    "); wait for it to finish or choose another train.out_dir");
+      FD_CHECK_FILE(false, "cannot lock ", path, ": ", std::strerror(err));
+    }
+  }
+  ~DirLock() { ::close(fd_); }
+  DirLock(const DirLock&) = delete;
+  DirLock& operator=(const DirLock&) = delete;
+
+ private:
+  int fd_ = -1;
+};
+
 void set_mode(const NamedModules& modules, bool training) {
   for (const auto& m : modules) m.second->train(training);
 }
@@ -96,6 +127,7 @@ TrainResult run_training(TrainLoop& loop) {
   FD_CHECK_ARG(loop.train_data != nullptr && loop.step, loop.name, ": no training data or step function");
   const fs::path out_dir(o.out_dir);
   io::create_directories(out_dir.string());
+  const DirLock lock(out_dir);
   if (!loop.config_yaml.empty()) io::write_file_atomic((out_dir / "config.yaml").string(), loop.config_yaml);
 
   data::LoaderOptions lo;
@@ -124,6 +156,12 @@ TrainResult run_training(TrainLoop& loop) {
   if (loop.rng) state.augment_rng = loop.rng->state();
   const std::string last = (out_dir / "last.pt").string();
   const bool resuming = o.resume && fs::exists(last);
+  // Temporary files of writes a killed run never finished (ckpt_N.pt.tmp.PID.K, last.pt.tmp).
+  for (const auto& e : fs::directory_iterator(out_dir)) {
+    if (e.path().filename().string().find(".tmp") != std::string::npos && e.is_regular_file()) {
+      fs::remove(e.path());
+    }
+  }
   if (!resuming) {
     // A fresh run: checkpoints of an earlier run in out_dir would mix with this run's.
     for (const auto& e : fs::directory_iterator(out_dir)) {
@@ -154,6 +192,8 @@ TrainResult run_training(TrainLoop& loop) {
     prune_checkpoints(out_dir, o.keep_checkpoints);
   };
 
+  // SIGINT/SIGTERM: finish the step, write a checkpoint, stop (a second signal kills at once).
+  core::StopGuard stop_guard;
   core::ProgressOptions po;
   po.unit = "steps";
   core::Progress progress(loop.name, total - state.step, po);  // the steps of this run
@@ -244,7 +284,16 @@ TrainResult run_training(TrainLoop& loop) {
     char extra[96];
     std::snprintf(extra, sizeof(extra), "loss %.4f lr %.1e %.2f img/s", value, lr, ips);
     progress.step(1, extra);
-    if ((o.checkpoint_every > 0 && state.step % o.checkpoint_every == 0) || state.step == total) checkpoint();
+    const bool written = (o.checkpoint_every > 0 && state.step % o.checkpoint_every == 0) || state.step == total;
+    if (written) checkpoint();
+    if (const int signal = core::stop_signal(); signal != 0 && state.step < total) {
+      if (!written) checkpoint();
+      progress.finish();
+      throw core::Interrupted(core::str_cat(loop.name, ": ", core::signal_name(signal), " received: stopped after step ",
+                                            state.step, " of ", total, " with checkpoint ", last,
+                                            "; continue with --set train.resume=true"),
+                              signal);
+    }
   }
   progress.finish();
   if (!fs::exists(last)) checkpoint();

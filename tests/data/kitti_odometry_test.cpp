@@ -3,11 +3,14 @@
 
 #include <cstdio>
 #include <filesystem>
+#include <fstream>
+#include <iterator>
 
 #include "fusiondepth/core/check.h"
 #include "fusiondepth/data/kitti_odometry.h"
 #include "fusiondepth/data/velodyne.h"
 #include "fusiondepth/io/image.h"
+#include "fusiondepth/io/text.h"
 #include "test_utils.h"
 
 namespace fd::data {
@@ -180,13 +183,65 @@ TEST(KittiOdometry, ValidatesTheDatasetUpFront) {
   EXPECT_NE(msg.find("neighbours"), std::string::npos) << msg;
 }
 
+// Found up front from the PNG headers, before any sample is read; and if a file changes after
+// the dataset was opened, get() still names it.
 TEST(KittiOdometry, ImageOfTheWrongSizeIsNamed) {
   const auto root = temp_dir();
   make_sequence(root, "00", 4);
-  io::write_rgb(sequence_dir(root, "00") + "/image_2/000002.png", torch::rand({3, 30, 64}));
+  const auto path = sequence_dir(root, "00") + "/image_2/000002.png";
+  const auto good = torch::rand({3, 32, 64});
+  io::write_rgb(path, torch::rand({3, 30, 64}));
+  auto msg = error_of([&] { KittiOdometry(tiny_options(root), {"00"}); });
+  EXPECT_NE(msg.find("image " + path + " is 64x30 but 000000.png of the sequence is 64x32"), std::string::npos) << msg;
+  io::write_rgb(path, good);
   KittiOdometry dataset(tiny_options(root), {"00"});
-  auto msg = error_of([&] { dataset.get(0); });  // frame 1 uses frame 2
+  io::write_rgb(path, torch::rand({3, 30, 64}));
+  msg = error_of([&] { dataset.get(0); });  // frame 1 uses frame 2
   EXPECT_NE(msg.find("000002.png: image is 64x30"), std::string::npos) << msg;
+}
+
+// data.skip_bad_frames: a bad frame is dropped with every sample that needs it, instead of an error.
+TEST(KittiOdometry, SkipBadFramesDropsTheSamplesThatNeedThem) {
+  const auto root = temp_dir();
+  make_sequence(root, "00", 7);  // samples: targets 1..5
+  const auto dir = sequence_dir(root, "00") + "/image_2/";
+  write_text(dir + "000000.png", "");                    // used only by target 1
+  io::write_rgb(dir + "000004.png", torch::rand({3, 30, 64}));  // used by targets 3, 4, 5
+  auto o = tiny_options(root);
+  EXPECT_NE(error_of([&] { KittiOdometry(o, {"00"}); }).find(dir + "000000.png is empty"), std::string::npos);
+  o.skip_bad_frames = true;
+  KittiOdometry dataset(o, {"00"});
+  ASSERT_EQ(dataset.size(), 1u);
+  EXPECT_EQ(dataset.get(0).frame, 2);
+  // Nothing usable at all is still an error.
+  for (int f = 0; f < 7; ++f) write_text(dir + frame_name(f) + ".png", "x");
+  EXPECT_NE(error_of([&] { KittiOdometry(o, {"00"}); }).find("no readable image"), std::string::npos);
+}
+
+TEST(Image, PngInfoReadsHeadersAndRejectsTruncatedOrForeignFiles) {
+  const auto dir = temp_dir();
+  io::write_rgb(dir + "/rgb.png", torch::rand({3, 5, 7}));
+  io::write_depth_png(dir + "/depth.png", torch::full({4, 6}, 2.0));
+  const auto rgb = io::read_png_info(dir + "/rgb.png");
+  EXPECT_EQ(rgb.width, 7);
+  EXPECT_EQ(rgb.height, 5);
+  EXPECT_EQ(rgb.bit_depth, 8);
+  EXPECT_EQ(rgb.channels, 3);
+  const auto depth = io::read_png_info(dir + "/depth.png");
+  EXPECT_EQ(depth.bit_depth, 16);
+  EXPECT_EQ(depth.channels, 1);
+  std::string content;
+  {
+    std::ifstream in(dir + "/rgb.png", std::ios::binary);
+    content.assign(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
+  }
+  io::write_file_atomic(dir + "/cut.png", content.substr(0, content.size() - 5));
+  io::write_file_atomic(dir + "/empty.png", "");
+  io::write_file_atomic(dir + "/text.png", "hello, not a png at all, but long enough to have a header");
+  EXPECT_NE(error_of([&] { io::read_png_info(dir + "/cut.png"); }).find(dir + "/cut.png is truncated"), std::string::npos);
+  EXPECT_NE(error_of([&] { io::read_png_info(dir + "/empty.png"); }).find("is empty"), std::string::npos);
+  EXPECT_NE(error_of([&] { io::read_png_info(dir + "/text.png"); }).find("is not a PNG file"), std::string::npos);
+  EXPECT_NE(error_of([&] { io::read_png_info(dir + "/none.png"); }).find("file not found"), std::string::npos);
 }
 
 TEST(Collate, StacksSamplesAndComputesRelativePoses) {

@@ -3,7 +3,10 @@
 
 #include <algorithm>
 #include <cmath>
+#include <csignal>
+#include <filesystem>
 
+#include "fusiondepth/core/signals.h"
 #include "fusiondepth/io/text.h"
 #include "fusiondepth/train/loop.h"
 #include "test_utils.h"
@@ -109,6 +112,81 @@ TEST(TrainLoop, SkipsNonFiniteStepsAndStopsAfterTooMany) {
   const auto msg = error_of([&] { run_training(loop); });
   EXPECT_NE(msg.find("3 consecutive steps with a non-finite loss"), std::string::npos) << msg;
   EXPECT_NE(msg.find("last.pt"), std::string::npos) << msg;
+
+  // With periodic checkpoints, the one named in the message is intact and holds finite weights.
+  calls = 0;
+  poison = {3, 4, 5, 6, 7, 8};
+  loop.options.out_dir = dir + "/stop_ckpt";
+  loop.options.num_steps = 12;
+  loop.options.checkpoint_every = 2;
+  const auto msg2 = error_of([&] { run_training(loop); });
+  EXPECT_NE(msg2.find(dir + "/stop_ckpt/last.pt"), std::string::npos) << msg2;
+  auto restored = std::make_shared<Net>();
+  NamedModules named{{"net", restored.get()}};
+  const auto state = load_checkpoint(dir + "/stop_ckpt/last.pt", named, nullptr);
+  EXPECT_GE(state.step, 2);
+  EXPECT_TRUE(torch::isfinite(restored->linear->weight).all().item<bool>());
+  EXPECT_TRUE(torch::isfinite(restored->bn->running_mean).all().item<bool>());
+}
+
+// SIGINT/SIGTERM during a step: the step finishes, a checkpoint is written (none is due with
+// checkpoint_every = 0), Interrupted carries the signal, and resuming reaches the loss curve of an
+// uninterrupted run; outside the loop the previous handlers are back.
+TEST(TrainLoop, StopsCleanlyOnSigintAndSigtermAndResumes) {
+  const auto dir = temp_dir();
+  TinyDataset dataset;
+  auto make_loop = [&](std::shared_ptr<Net> net, const std::string& out, int raise_at, int signal) {
+    TrainLoop loop;
+    loop.name = "signal_test";
+    loop.options.out_dir = out;
+    loop.options.batch_size = 2;
+    loop.options.num_steps = 6;
+    loop.options.lr = 1e-2;
+    loop.options.checkpoint_every = 0;
+    loop.options.seed = 3;
+    loop.num_workers = 0;
+    loop.train_data = &dataset;
+    loop.modules = {{"net", net.get()}};
+    loop.parameters = net->parameters();
+    auto calls = std::make_shared<int>(0);
+    loop.step = [net, calls, raise_at, signal](const data::Batch& batch, bool) {
+      if ((*calls)++ == raise_at) std::raise(signal);
+      StepOutput out;
+      out.loss = net->forward(batch.images[0].view({-1, 1})).pow(2).mean();
+      return out;
+    };
+    return loop;
+  };
+  torch::manual_seed(1);
+  auto reference_net = std::make_shared<Net>();
+  auto reference = make_loop(reference_net, dir + "/ref", -1, 0);
+  run_training(reference);
+  for (const int signal : {SIGINT, SIGTERM}) {
+    std::signal(signal, SIG_DFL);  // whatever the test runner left (an ignored SIGINT stays ignored)
+    const auto out = dir + "/" + core::signal_name(signal);
+    torch::manual_seed(1);
+    auto net = std::make_shared<Net>();
+    auto loop = make_loop(net, out, 2, signal);
+    int caught = 0;
+    std::string what;
+    try {
+      run_training(loop);
+    } catch (const core::Interrupted& e) {
+      caught = e.signal();
+      what = e.what();
+    }
+    EXPECT_EQ(caught, signal);
+    EXPECT_NE(what.find(core::signal_name(signal) + " received: stopped after step 3 of 6"), std::string::npos) << what;
+    struct sigaction now {};
+    sigaction(signal, nullptr, &now);
+    EXPECT_EQ(now.sa_handler, SIG_DFL) << "handler not restored";
+    ASSERT_TRUE(std::filesystem::exists(out + "/last.pt"));
+    auto resumed = make_loop(net, out, -1, 0);
+    resumed.options.resume = true;
+    EXPECT_EQ(run_training(resumed).steps, 6);
+    EXPECT_EQ(io::read_lines(out + "/log.csv").size(), 7u);
+    EXPECT_TRUE(torch::equal(net->linear->weight, reference_net->linear->weight)) << core::signal_name(signal);
+  }
 }
 
 TEST(TrainLoop, RejectsATrainingSetSmallerThanOneBatch) {

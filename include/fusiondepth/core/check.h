@@ -17,6 +17,11 @@ std::string str_cat(Args&&... args) {
   return stream.str();
 }
 
+// Text from a file or the user made safe to put in a one-line message: bytes outside printable
+// ASCII become \xNN (a NUL would cut the message short, a newline would split it), and more than
+// max_length characters are cut with "...".
+std::string printable(const std::string& text, size_t max_length = 60);
+
 // A file that is missing, unreadable or malformed. The message names the path (and line).
 class FileError : public std::runtime_error {
  public:

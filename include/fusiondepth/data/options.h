@@ -27,6 +27,10 @@ struct DatasetOptions {
   std::string depth_dir = "depth_2";
   // Loader worker threads.
   int num_workers = 2;
+  // A frame whose image (or GT depth) is missing, empty, truncated, not a PNG or of another size is
+  // an error naming it (false), or is dropped with every sample that needs it and counted on
+  // stderr (true).
+  bool skip_bad_frames = false;
 
   void Check() const;
 };

@@ -15,6 +15,18 @@ struct ImageSize {
 };
 ImageSize read_image_size(const std::string& path);
 
+// What a PNG's header says, read without decoding: the 8-byte signature, the IHDR chunk, and the
+// IEND chunk that must end the file (a truncated download lacks it). Throws FileError naming the
+// path when the file is missing, empty, not a PNG or truncated. Used to validate a dataset up
+// front (two small reads per file).
+struct PngInfo {
+  int width = 0;
+  int height = 0;
+  int bit_depth = 0;   // bits per sample: 8 or 16 (1, 2, 4 for palette/grey)
+  int channels = 0;    // 1 grey, 2 grey+alpha, 3 RGB (or palette), 4 RGBA
+};
+PngInfo read_png_info(const std::string& path);
+
 // 8-bit colour image -> float32 [3,H,W] RGB in [0,1] (OpenCV's BGR is converted). With
 // height/width > 0 the image is resized (area interpolation when shrinking, bilinear otherwise).
 // `native`, when given, receives the size of the file's image.

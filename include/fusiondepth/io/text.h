@@ -17,8 +17,10 @@ std::vector<double> parse_numbers(const std::string& text, const std::string& pa
 
 // Writes `content` to `path` atomically: a temporary file in the same folder, flushed, fsynced and
 // renamed over the target. A failed write (full disk, permissions) throws FileError with the path
-// and leaves any previous file untouched.
-void write_file_atomic(const std::string& path, const std::string& content);
+// and leaves any previous file untouched. durable = false skips the fsync (images and other
+// outputs that are cheap to rewrite): a crash may then lose the file, but never leaves a torn one
+// under its name.
+void write_file_atomic(const std::string& path, const std::string& content, bool durable = true);
 
 // Creates the folder and its parents; throws FileError naming it on failure.
 void create_directories(const std::string& path);

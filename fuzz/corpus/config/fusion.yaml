@@ -1,0 +1,73 @@
+# Stage 2 (online fusion retraining, paper eq. 12) and test-time fusion on the synthetic driving
+# dataset, CPU sized. Starts from stage 1's DepthNet (configs/synthetic/mono.yaml) and the frozen
+# self-supervised MVSNet (configs/synthetic/mvs.yaml); model sections must match those configs.
+data:
+  root: data/synthetic
+  height: 96
+  width: 320
+  train_sequences: ["00"]          # one sequence: the MVS observations of each training frame
+                                   # cost 12 MVSNet runs (~2.2 s per frame on 2 cores), once
+  test_sequences: ["09"]
+  frame_ids: [0, -1, 1, -2, 2]   # L_mono uses -1, +1 (fusion.mono_frame_ids); the view sets all four
+  intrinsics: calib
+  num_workers: 2
+  augment:
+    jitter_probability: 0.5
+    flip_probability: 0.5
+model:
+  depth:
+    num_layers: 18
+    min_depth: 0.1
+    max_depth: 100.0
+    init_depth: 10.0
+    uncertainty: true
+  pose:
+    source: gt
+  mvs:
+    num_depths: [48, 32, 8]
+    interval_ratios: [4, 2, 1]
+    depth_min: 1.0
+    depth_max: 100.0
+    sampling: inverse
+    base_channels: 8
+    uncertainty: true
+loss:
+  alpha: 0.85
+  smoothness: 0.001
+  automask: true
+fusion:
+  view_sets: [[-1, 1], [-2, 1], [-1, 2], [-2, 2]]
+  mono_frame_ids: [-1, 1]
+  align_scale: auto          # on for PoseNet depth (up to scale), off with GT poses
+  mvs_batch: 12
+  nll_weight: 1.0
+  training_prior: pretrained   # the frozen stage-1 DepthNet is the filter prior (online: collapses)
+  depth_checkpoint: runs/demo/mono/last.pt
+  mvs_checkpoint: runs/demo/mvs/last.pt
+  cache_observations: true
+  consistency:
+    max_reprojection_error: 1.0
+    max_relative_depth_error: 0.01   # paper: 0.001; the CPU-trained MVSNet agrees with itself
+                                     # to 0.1 % on only 6 % of the pixels (CasMVSNet's filter: 0.01)
+    min_consistent_views: 1
+    pixel_noise: 1.0
+  filter:
+    a0: 10.0
+    b0: 10.0
+    min_inv_depth: 0.000001
+    outlier_range_sigmas: 1.0
+    min_sigma: 0.000001
+train:
+  out_dir: runs/demo/fusion
+  batch_size: 4
+  num_steps: 300
+  lr: 0.0001
+  lr_decay_at: 0.75
+  checkpoint_every: 200
+  val_every: 0
+  seed: 0
+  threads: 0
+  device: auto
+eval:
+  max_depth: 80.0
+  median_scaling: auto
