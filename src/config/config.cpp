@@ -308,7 +308,10 @@ class Reader {
   void check_unknown(const Frame& frame) const {
     if (!frame.node.IsMap()) return;
     for (const auto& kv : frame.node) {
-      const std::string name = kv.first.as<std::string>();
+      FD_CHECK_ARG(kv.first.IsScalar(), source_, ":", kv.first.Mark().line + 1, ": config keys",
+                   frame.prefix.empty() ? "" : " under '" + frame.prefix.substr(0, frame.prefix.size() - 1) + "'",
+                   " must be plain names, got a ", kv.first.IsMap() ? "mapping" : "list or null", " as a key");
+      const std::string name = kv.first.Scalar();
       if (frame.seen.count(name) == 0) {
         std::string known;
         for (const auto& s : frame.seen) known += (known.empty() ? "" : ", ") + s;
@@ -533,9 +536,14 @@ Config parse_config(const std::string& yaml_text, const std::vector<std::string>
   FD_CHECK_ARG(root.IsMap(), source, ": the config must be a mapping of sections");
   for (const auto& o : overrides) apply_override(root, o);
   Config config;
-  Reader reader(root, source);
-  visit(reader, config);
-  reader.finish();
+  try {
+    Reader reader(root, source);
+    visit(reader, config);
+    reader.finish();
+  } catch (const YAML::Exception& e) {
+    // The reader checks node types before converting; this is the net under what it missed.
+    FD_CHECK_ARG(false, source, ": invalid config at line ", e.mark.line + 1, ": ", e.msg);
+  }
   config.Check();
   return config;
 }
