@@ -62,6 +62,7 @@ set(FD_SOURCES
   src/losses/photometric.cpp
   src/losses/mvs_loss.cpp
   src/train/checkpoint.cpp
+  src/train/distributed.cpp
   src/train/loop.cpp
   src/train/mono_trainer.cpp
   src/train/mvs_trainer.cpp

@@ -41,3 +41,8 @@ for cfg in "96 320 4" "192 640 2"; do
   p=$(echo "$py" | sed -E 's/.*: ([0-9.]+) img\/s.*/\1/')
   awk -v c="$c" -v p="$p" -v s="$1x$2" 'BEGIN { printf "ratio C++/Python at %s: %.2fx (target >= 1.5x)\n", s, c / p }'
 done
+
+echo "== data-parallel train_mono: 1 process against 2 on the same cores (c10d / Gloo)"
+ddp_steps=12
+[ $quick -eq 1 ] && ddp_steps=5
+bash bench/ddp_scaling.sh build/fusiondepth runs/bench_ddp --steps $ddp_steps --nproc 2

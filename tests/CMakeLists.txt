@@ -61,6 +61,18 @@ foreach(route install build)
   set_tests_properties(package.find_package_${route} PROPERTIES TIMEOUT 900)
 endforeach()
 
+# Data-parallel training: two processes on loopback (c10d / Gloo).
+add_executable(dist_worker train/dist_worker.cpp)
+target_link_libraries(dist_worker PRIVATE fusiondepth)
+target_compile_options(dist_worker PRIVATE -fPIC)
+if(FD_USE_PCH)
+  target_precompile_headers(dist_worker REUSE_FROM fusiondepth)
+endif()
+add_test(NAME dist.data_parallel
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/dist_test.sh $<TARGET_FILE:dist_worker>
+                 $<TARGET_FILE:fusiondepth_cli> ${CMAKE_CURRENT_BINARY_DIR}/dist_work ${PROJECT_SOURCE_DIR})
+set_tests_properties(dist.data_parallel PROPERTIES TIMEOUT 600 COST 900)
+
 # The fuzz corpus (seeds and every crash found by scripts/fuzz.sh) replayed through the parsers.
 add_executable(fusiondepth_fuzz_replay ${PROJECT_SOURCE_DIR}/fuzz/fuzz_parsers.cpp
                                        ${PROJECT_SOURCE_DIR}/fuzz/replay_main.cpp)

@@ -51,6 +51,10 @@ void save_checkpoint(const std::string& path, const NamedModules& modules,
   archive.write("state.skipped_steps", torch::tensor(state.skipped_steps, torch::kInt64));
   archive.write("state.augment_rng", torch::tensor(static_cast<int64_t>(state.augment_rng), torch::kInt64));
   archive.write("state.last_loss", torch::tensor(state.last_loss, torch::kFloat64));
+  if (!state.augment_rng_ranks.empty()) {
+    std::vector<int64_t> ranks(state.augment_rng_ranks.begin(), state.augment_rng_ranks.end());
+    archive.write("state.augment_rng_ranks", torch::tensor(ranks, torch::kInt64));
+  }
   archive.write("state.last_val", torch::tensor(state.last_val, torch::kFloat64));
   archive.write("state.cpu_rng", at::detail::getDefaultCPUGenerator().get_state());
   std::ostringstream buffer;
@@ -92,6 +96,10 @@ TrainState load_checkpoint(const std::string& path, const NamedModules& modules,
   state.skipped_steps = read_scalar("state.skipped_steps").item<int64_t>();
   state.augment_rng = static_cast<uint64_t>(read_scalar("state.augment_rng").item<int64_t>());
   state.last_loss = read_scalar("state.last_loss").item<double>();
+  torch::Tensor ranks;  // distributed runs only
+  if (archive.try_read("state.augment_rng_ranks", ranks)) {
+    for (int64_t i = 0; i < ranks.numel(); ++i) state.augment_rng_ranks.push_back(static_cast<uint64_t>(ranks[i].item<int64_t>()));
+  }
   torch::Tensor last_val;  // absent in checkpoints written before it was added
   state.last_val = archive.try_read("state.last_val", last_val) ? last_val.item<double>()
                                                                   : std::numeric_limits<double>::quiet_NaN();

@@ -10,6 +10,7 @@
 #include <chrono>
 #include <cmath>
 #include <cerrno>
+#include <csignal>
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
@@ -20,6 +21,7 @@
 #include "fusiondepth/core/signals.h"
 #include "fusiondepth/data/loader.h"
 #include "fusiondepth/io/text.h"
+#include "fusiondepth/train/distributed.h"
 
 namespace fd::train {
 
@@ -126,18 +128,29 @@ TrainResult run_training(TrainLoop& loop) {
   o.Check();
   FD_CHECK_ARG(loop.train_data != nullptr && loop.step, loop.name, ": no training data or step function");
   const fs::path out_dir(o.out_dir);
-  io::create_directories(out_dir.string());
-  const DirLock lock(out_dir);
-  if (!loop.config_yaml.empty()) io::write_file_atomic((out_dir / "config.yaml").string(), loop.config_yaml);
+  // Data-parallel when launched with RANK/WORLD_SIZE (torchrun, mpirun, a scheduler): every rank
+  // runs this loop on its shard; rank 0 alone writes logs and checkpoints (out_dir must be on a
+  // file system all ranks see, for resume).
+  Distributed dist(distributed_options_from_environment());
+  const bool main_rank = dist.is_main();
+  std::unique_ptr<DirLock> lock;
+  if (main_rank) {
+    io::create_directories(out_dir.string());
+    lock = std::make_unique<DirLock>(out_dir);
+    if (!loop.config_yaml.empty()) io::write_file_atomic((out_dir / "config.yaml").string(), loop.config_yaml);
+  }
 
   data::LoaderOptions lo;
   lo.batch_size = o.batch_size;
   lo.seed = o.seed;
   lo.num_workers = loop.num_workers;
+  lo.rank = dist.rank();
+  lo.world_size = dist.world_size();
   data::DataLoader loader(*loop.train_data, lo);
   const int64_t per_epoch = loader.batches_per_epoch();
   FD_CHECK_ARG(per_epoch > 0, loop.name, ": the training set (", loop.train_data->size(),
-               " samples) is smaller than one batch of train.batch_size=", o.batch_size);
+               " samples) is smaller than one batch of train.batch_size=", o.batch_size,
+               dist.enabled() ? core::str_cat(" on each of ", dist.world_size(), " processes") : "");
   const int64_t total = o.num_steps > 0 ? o.num_steps : per_epoch * o.epochs;
   const auto decay_step = static_cast<int64_t>(std::llround(o.lr_decay_at * static_cast<double>(total)));
   std::unique_ptr<data::DataLoader> val_loader;
@@ -147,6 +160,8 @@ TrainResult run_training(TrainLoop& loop) {
     vo.shuffle = false;
     vo.num_workers = 0;
     vo.drop_last = false;
+    vo.rank = 0;
+    vo.world_size = 1;  // validation runs on rank 0 over the whole set
     val_loader = std::make_unique<data::DataLoader>(*loop.val_data, vo);
     FD_CHECK_ARG(val_loader->batches_per_epoch() > 0, loop.name, ": the validation set is empty");
   }
@@ -155,34 +170,61 @@ TrainResult run_training(TrainLoop& loop) {
   TrainState state;
   if (loop.rng) state.augment_rng = loop.rng->state();
   const std::string last = (out_dir / "last.pt").string();
-  const bool resuming = o.resume && fs::exists(last);
+  // Rank 0 decides (the others may not have looked yet when it starts writing).
+  const bool resuming =
+      dist.all_reduce_sum(torch::tensor(main_rank && o.resume && fs::exists(last) ? 1 : 0)).item<int>() > 0;
   // Temporary files of writes a killed run never finished (ckpt_N.pt.tmp.PID.K, last.pt.tmp).
-  for (const auto& e : fs::directory_iterator(out_dir)) {
-    if (e.path().filename().string().find(".tmp") != std::string::npos && e.is_regular_file()) {
-      fs::remove(e.path());
+  if (main_rank) {
+    for (const auto& e : fs::directory_iterator(out_dir)) {
+      if (e.path().filename().string().find(".tmp") != std::string::npos && e.is_regular_file()) fs::remove(e.path());
     }
   }
-  if (!resuming) {
+  if (!resuming && main_rank) {
     // A fresh run: checkpoints of an earlier run in out_dir would mix with this run's.
     for (const auto& e : fs::directory_iterator(out_dir)) {
       const auto name = e.path().filename().string();
       if ((name.rfind("ckpt_", 0) == 0 && e.path().extension() == ".pt") || name == "last.pt") fs::remove(e.path());
     }
   }
+  // Each rank augments with its own stream (rank 0's is the single-process one).
+  if (loop.rng && dist.rank() > 0) loop.rng->set_state(state.augment_rng ^ (0x9e3779b97f4a7c15ULL * dist.rank()));
   if (resuming) {
     state = load_checkpoint(last, loop.modules, &optimizer);
-    if (loop.rng) loop.rng->set_state(state.augment_rng);
-    std::fprintf(stderr, "%s: resumed from %s at step %lld\n", loop.name.c_str(), last.c_str(),
-                 static_cast<long long>(state.step));
+    if (loop.rng) {
+      const bool per_rank = state.augment_rng_ranks.size() == static_cast<size_t>(dist.world_size());
+      loop.rng->set_state(per_rank ? state.augment_rng_ranks[static_cast<size_t>(dist.rank())]
+                                   : state.augment_rng ^ (0x9e3779b97f4a7c15ULL * dist.rank()));
+    }
+    if (main_rank) {
+      std::fprintf(stderr, "%s: resumed from %s at step %lld\n", loop.name.c_str(), last.c_str(),
+                   static_cast<long long>(state.step));
+    }
   }
+  // The same starting point everywhere (and the resumed one on a rank that read another file).
+  std::vector<torch::Tensor> all_state;
+  for (const auto& m : loop.modules) {
+    for (auto& p : m.second->parameters()) all_state.push_back(p);
+    for (auto& b : m.second->buffers()) all_state.push_back(b);
+  }
+  dist.broadcast(all_state);
   std::string header = "step,epoch,loss";
   for (const auto& m : loop.metric_names) header += "," + m;
   header += ",lr,images_per_s,val_loss,skipped";
-  CsvLog log((out_dir / "log.csv").string(), header, resuming ? state.step : -1);
+  std::unique_ptr<CsvLog> log;
+  if (main_rank) log = std::make_unique<CsvLog>((out_dir / "log.csv").string(), header, resuming ? state.step : -1);
 
+  // Collective: every rank calls it; rank 0 writes.
   auto checkpoint = [&]() {
     const auto path = (out_dir / ("ckpt_" + std::to_string(state.step) + ".pt")).string();
     if (loop.rng) state.augment_rng = loop.rng->state();
+    if (dist.enabled() && loop.rng) {
+      auto slots = torch::zeros({dist.world_size()}, torch::kInt64);
+      slots[dist.rank()] = static_cast<int64_t>(loop.rng->state());
+      slots = dist.all_reduce_sum(slots);
+      state.augment_rng_ranks.clear();
+      for (int r = 0; r < dist.world_size(); ++r) state.augment_rng_ranks.push_back(static_cast<uint64_t>(slots[r].item<int64_t>()));
+    }
+    if (!main_rank) return;
     save_checkpoint(path, loop.modules, &optimizer, state);
     // last.pt: an atomic hard link to the newest checkpoint (no second copy of the weights).
     const auto tmp = (out_dir / "last.pt.tmp").string();
@@ -196,6 +238,7 @@ TrainResult run_training(TrainLoop& loop) {
   core::StopGuard stop_guard;
   core::ProgressOptions po;
   po.unit = "steps";
+  if (!main_rank) po.stream = nullptr;
   core::Progress progress(loop.name, total - state.step, po);  // the steps of this run
   TrainResult result;
   const auto run_start = std::chrono::steady_clock::now();
@@ -226,10 +269,21 @@ TrainResult run_training(TrainLoop& loop) {
       for (size_t i = 0; i < buffers.size(); ++i) saved_buffers[i] = buffers[i].clone();
     }
     auto out = loop.step(batch->to(loop.device), true);
-    const double value = out.loss.item<double>();
+    double value = out.loss.item<double>();
     bool good = std::isfinite(value);
+    int stop = core::stop_signal();
+    if (dist.enabled()) {
+      // One small all-reduce decides for all ranks: the mean loss, whether any rank's loss is
+      // non-finite (then every rank skips), and whether any rank was asked to stop.
+      const auto agreed = dist.all_reduce_sum(
+          torch::tensor({good ? value : 0.0, good ? 0.0 : 1.0, static_cast<double>(stop)}, torch::kFloat64));
+      good = agreed[1].item<double>() == 0;
+      value = good ? agreed[0].item<double>() / dist.world_size() : NAN;
+      if (stop == 0 && agreed[2].item<double>() > 0) stop = SIGTERM;
+    }
     if (good) {
       out.loss.backward();
+      dist.average_gradients(loop.parameters);
       double norm2 = 0;
       for (const auto& p : loop.parameters) {
         if (p.grad().defined()) norm2 += p.grad().pow(2).sum().item<double>();
@@ -238,6 +292,8 @@ TrainResult run_training(TrainLoop& loop) {
     }
     if (good) {
       optimizer.step();
+      // BatchNorm statistics follow rank 0's, as PyTorch's DDP does (broadcast_buffers).
+      dist.broadcast(buffers);
       bad_in_row = 0;
       state.last_loss = value;
     } else {
@@ -248,17 +304,20 @@ TrainResult run_training(TrainLoop& loop) {
         torch::NoGradGuard no_grad;
         for (size_t i = 0; i < buffers.size(); ++i) buffers[i].copy_(saved_buffers[i]);
       }
-      std::fprintf(stderr, "\n%s: step %lld: non-finite loss or gradient (loss %g), step skipped\n",
-                   loop.name.c_str(), static_cast<long long>(state.step), value);
+      if (main_rank) {
+        std::fprintf(stderr, "\n%s: step %lld: non-finite loss or gradient (loss %g), step skipped\n",
+                     loop.name.c_str(), static_cast<long long>(state.step), value);
+      }
       FD_CHECK(bad_in_row < o.max_bad_steps, bad_in_row,
                " consecutive steps with a non-finite loss or gradient at step ", state.step,
                "; stopping. The last good checkpoint is ", last);
     }
     ++state.step;
     const double dt = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    const double ips = static_cast<double>(batch->size()) / dt;
-    samples += batch->size();
-    if (val_loader && state.step % o.val_every == 0) {
+    // Throughput of all ranks together.
+    const double ips = static_cast<double>(batch->size() * dist.world_size()) / dt;
+    samples += batch->size() * dist.world_size();
+    if (main_rank && val_loader && state.step % o.val_every == 0) {
       torch::NoGradGuard no_grad;
       set_mode(loop.modules, false);
       val_loader->start_epoch(0);
@@ -280,13 +339,13 @@ TrainResult run_training(TrainLoop& loop) {
     }
     row += "," + format_double(lr) + "," + format_double(ips) + "," + format_double(last_val) + "," +
            std::to_string(state.skipped_steps);
-    log.row(row);
+    if (log) log->row(row);
     char extra[96];
     std::snprintf(extra, sizeof(extra), "loss %.4f lr %.1e %.2f img/s", value, lr, ips);
     progress.step(1, extra);
     const bool written = (o.checkpoint_every > 0 && state.step % o.checkpoint_every == 0) || state.step == total;
     if (written) checkpoint();
-    if (const int signal = core::stop_signal(); signal != 0 && state.step < total) {
+    if (const int signal = stop; signal != 0 && state.step < total) {
       if (!written) checkpoint();
       progress.finish();
       throw core::Interrupted(core::str_cat(loop.name, ": ", core::signal_name(signal), " received: stopped after step ",
@@ -296,7 +355,9 @@ TrainResult run_training(TrainLoop& loop) {
     }
   }
   progress.finish();
-  if (!fs::exists(last)) checkpoint();
+  const bool have_last = dist.all_reduce_sum(torch::tensor(main_rank && fs::exists(last) ? 1 : 0)).item<int>() > 0;
+  if (!have_last) checkpoint();
+  dist.barrier();
   result.steps = state.step;
   result.skipped_steps = state.skipped_steps;
   result.final_loss = state.last_loss;

@@ -17,6 +17,7 @@ struct TrainState {
   int64_t step = 0;            // optimiser steps done
   int64_t skipped_steps = 0;   // steps skipped for a non-finite loss
   uint64_t augment_rng = 0;    // state of the augmentation RNG
+  std::vector<uint64_t> augment_rng_ranks;  // every rank's, in distributed runs (else empty)
   double last_loss = 0.0;
   double last_val = std::numeric_limits<double>::quiet_NaN();  // last validation loss
 };

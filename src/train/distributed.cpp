@@ -1,0 +1,182 @@
+#include "fusiondepth/train/distributed.h"
+
+#include <torch/torch.h>
+
+#include <torch/csrc/distributed/c10d/ProcessGroupGloo.hpp>
+#include <torch/csrc/distributed/c10d/TCPStore.hpp>
+
+#include <cerrno>
+#include <cstdlib>
+#include <map>
+#include <string>
+
+#include "fusiondepth/core/check.h"
+
+namespace fd::train {
+
+namespace {
+
+// An integer environment variable, or `fallback` when unset.
+int env_int(const char* name, int fallback, bool* present = nullptr) {
+  const char* value = std::getenv(name);
+  if (present != nullptr) *present = value != nullptr;
+  if (value == nullptr) return fallback;
+  char* end = nullptr;
+  errno = 0;
+  const long v = std::strtol(value, &end, 10);
+  FD_CHECK_ARG(end != value && *end == '\0' && errno == 0 && v >= 0 && v <= (1 << 30),
+               "environment variable ", name, "='", core::printable(value), "' is not a non-negative integer");
+  return static_cast<int>(v);
+}
+
+std::string first_line(const std::string& s) { return s.substr(0, s.find('\n')); }
+
+}  // namespace
+
+DistributedOptions distributed_options_from_environment() {
+  DistributedOptions o;
+  bool torchrun = false, mpi = false;
+  const int world = env_int("WORLD_SIZE", 1, &torchrun);
+  const int mpi_world = env_int("OMPI_COMM_WORLD_SIZE", 1, &mpi);
+  if (torchrun) {
+    o.world_size = world;
+    o.rank = env_int("RANK", 0);
+    o.local_rank = env_int("LOCAL_RANK", o.rank);
+  } else if (mpi) {
+    o.world_size = mpi_world;
+    o.rank = env_int("OMPI_COMM_WORLD_RANK", 0);
+    o.local_rank = env_int("OMPI_COMM_WORLD_LOCAL_RANK", o.rank);
+  }
+  FD_CHECK_ARG(o.world_size >= 1 && o.rank < o.world_size, "RANK=", o.rank, " must be below WORLD_SIZE=",
+               o.world_size);
+  if (const char* addr = std::getenv("MASTER_ADDR")) o.master_addr = addr;
+  o.master_port = env_int("MASTER_PORT", o.master_port);
+  FD_CHECK_ARG(o.master_port > 0 && o.master_port < 65536, "MASTER_PORT=", o.master_port, " is not a port");
+  o.timeout = std::chrono::seconds(env_int("FUSIONDEPTH_DIST_TIMEOUT", static_cast<int>(o.timeout.count())));
+  return o;
+}
+
+struct Distributed::Impl {
+  c10::intrusive_ptr<c10d::Store> store;
+  c10::intrusive_ptr<c10d::ProcessGroupGloo> group;
+};
+
+Distributed::Distributed(const DistributedOptions& options) : options_(options) {
+  FD_CHECK_ARG(options.world_size >= 1 && options.rank >= 0 && options.rank < options.world_size, "rank ",
+               options.rank, " outside world size ", options.world_size);
+  if (!enabled()) return;
+  impl_ = std::make_unique<Impl>();
+  try {
+    c10d::TCPStoreOptions so;
+    so.port = static_cast<uint16_t>(options.master_port);
+    so.isServer = options.rank == 0;
+    so.numWorkers = static_cast<size_t>(options.world_size);
+    so.waitWorkers = true;
+    so.timeout = std::chrono::duration_cast<std::chrono::milliseconds>(options.timeout);
+    impl_->store = c10::make_intrusive<c10d::TCPStore>(options.master_addr, so);
+    auto go = c10d::ProcessGroupGloo::Options::create(std::chrono::duration_cast<std::chrono::milliseconds>(options.timeout));
+    // GLOO_SOCKET_IFNAME picks the network interface (as in PyTorch); a loopback rendezvous
+    // stays on loopback; otherwise the interface of this host's name.
+    if (const char* ifname = std::getenv("GLOO_SOCKET_IFNAME")) {
+      go->devices.push_back(c10d::ProcessGroupGloo::createDeviceForInterface(ifname));
+    } else if (options.master_addr == "127.0.0.1" || options.master_addr == "localhost") {
+      go->devices.push_back(c10d::ProcessGroupGloo::createDeviceForHostname("127.0.0.1"));
+    } else {
+      go->devices.push_back(c10d::ProcessGroupGloo::createDefaultDevice());
+    }
+    impl_->group = c10::make_intrusive<c10d::ProcessGroupGloo>(impl_->store, options.rank, options.world_size, go);
+  } catch (const std::exception& e) {
+    FD_CHECK(false, "rank ", options.rank, " of ", options.world_size, ": cannot join the process group at ",
+             options.master_addr, ":", options.master_port, " within ", options.timeout.count(),
+             " s: ", first_line(e.what()));
+  }
+}
+
+Distributed::~Distributed() = default;
+
+namespace {
+
+template <typename F>
+void collective(const DistributedOptions& o, const char* what, F&& fn) {
+  try {
+    fn();
+  } catch (const std::exception& e) {
+    FD_CHECK(false, "rank ", o.rank, " of ", o.world_size, ": distributed ", what,
+             " failed (did another rank fail or stop?): ", first_line(e.what()));
+  }
+}
+
+}  // namespace
+
+void Distributed::broadcast(const std::vector<torch::Tensor>& tensors, int root) {
+  if (!enabled() || tensors.empty()) return;
+  collective(options_, "broadcast", [&] {
+    torch::NoGradGuard no_grad;
+    // One flat buffer per dtype keeps it to a few calls.
+    std::map<c10::ScalarType, std::vector<torch::Tensor>> by_type;
+    for (const auto& t : tensors) by_type[t.scalar_type()].push_back(t);
+    for (auto& [type, list] : by_type) {
+      // Gloo moves CPU memory: tensors on another device travel through a CPU copy.
+      std::vector<torch::Tensor> flat{torch::cat([&] {
+        std::vector<torch::Tensor> v;
+        for (const auto& t : list) v.push_back(t.detach().reshape({-1}));
+        return v;
+      }()).to(torch::kCPU).contiguous()};
+      c10d::BroadcastOptions bo;
+      bo.rootRank = root;
+      impl_->group->broadcast(flat, bo)->wait(options_.timeout);
+      int64_t at = 0;
+      for (auto& t : list) {
+        t.detach().copy_(flat[0].narrow(0, at, t.numel()).view(t.sizes()));
+        at += t.numel();
+      }
+    }
+  });
+}
+
+void Distributed::average_gradients(const std::vector<torch::Tensor>& parameters) {
+  if (!enabled()) return;
+  collective(options_, "gradient all-reduce", [&] {
+    torch::NoGradGuard no_grad;
+    std::vector<torch::Tensor> grads;
+    for (auto p : parameters) {
+      if (!p.grad().defined()) p.mutable_grad() = torch::zeros_like(p);
+      grads.push_back(p.grad());
+    }
+    size_t i = 0;
+    while (i < grads.size()) {
+      // A bucket: consecutive gradients of one dtype up to bucket_bytes.
+      size_t j = i, bytes = 0;
+      while (j < grads.size() && grads[j].scalar_type() == grads[i].scalar_type() &&
+             (j == i || bytes + grads[j].nbytes() <= options_.bucket_bytes)) {
+        bytes += grads[j].nbytes();
+        ++j;
+      }
+      std::vector<torch::Tensor> views;
+      for (size_t k = i; k < j; ++k) views.push_back(grads[k].reshape({-1}));
+      std::vector<torch::Tensor> flat{torch::cat(views).to(torch::kCPU).contiguous()};
+      impl_->group->allreduce(flat)->wait(options_.timeout);
+      flat[0].div_(options_.world_size);
+      int64_t at = 0;
+      for (size_t k = i; k < j; ++k) {
+        grads[k].copy_(flat[0].narrow(0, at, grads[k].numel()).view(grads[k].sizes()));
+        at += grads[k].numel();
+      }
+      i = j;
+    }
+  });
+}
+
+torch::Tensor Distributed::all_reduce_sum(const torch::Tensor& tensor) {
+  if (!enabled()) return tensor.clone();
+  std::vector<torch::Tensor> t{tensor.detach().to(torch::kCPU).clone().contiguous()};
+  collective(options_, "all-reduce", [&] { impl_->group->allreduce(t)->wait(options_.timeout); });
+  return t[0].to(tensor.device());
+}
+
+void Distributed::barrier() {
+  if (!enabled()) return;
+  collective(options_, "barrier", [&] { impl_->group->barrier()->wait(options_.timeout); });
+}
+
+}  // namespace fd::train
