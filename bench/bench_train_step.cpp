@@ -1,15 +1,20 @@
 // Training-step throughput of DepthNet + PoseNet (Monodepth2's step: ResNet-18 depth, separate
 // ResNet-18 PoseNet, frames {0,-1,+1}, 4 scales, full-resolution L_mono), and the machine's sgemm
 // peak for the achieved-GFLOP/s ratio.
-//   bench_train_step [--height H --width W --batch B --steps N --warmup K --threads T]
-// Prints one line per configuration: median img/s over the timed steps.
+//   bench_train_step [--height H --width W --batch B --steps N --warmup K --threads T --profile 1]
+// Prints one line per configuration: median img/s over the timed steps. --profile 1 adds one
+// step under LibTorch's profiler and prints where its time goes: self time per operator (time in
+// the operator minus the operators it called), the top ones and the forward/backward split.
 #include <torch/torch.h>
+
+#include <torch/csrc/autograd/profiler_legacy.h>
 
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
+#include <map>
 #include <string>
 #include <vector>
 
@@ -40,10 +45,48 @@ double sgemm_gflops() {
   return median(rates);
 }
 
+// Self time per operator name from the profiler's push/pop ranges (each thread's ranges nest).
+void print_profile(const torch::autograd::profiler::thread_event_lists& lists, double step_ms) {
+  using torch::autograd::profiler::EventKind;
+  using torch::autograd::profiler::LegacyEvent;
+  std::map<std::string, std::pair<double, int>> self_us;  // name -> (self time, calls)
+  double backward_us = 0, total_us = 0;
+  for (const auto& events : lists) {
+    struct Open { const LegacyEvent* event; double children_us; };
+    std::vector<Open> stack;
+    for (const auto& e : events) {
+      if (e.kind() == EventKind::PushRange) {
+        stack.push_back({&e, 0});
+      } else if (e.kind() == EventKind::PopRange && !stack.empty()) {
+        const Open open = stack.back();
+        stack.pop_back();
+        const double us = open.event->cpuElapsedUs(e);
+        const double self = std::max(0.0, us - open.children_us);
+        std::string name = open.event->name();
+        auto& entry = self_us[name];
+        entry.first += self;
+        entry.second += 1;
+        total_us += self;
+        if (name.find("Backward") != std::string::npos || name.find("backward") != std::string::npos) backward_us += self;
+        if (!stack.empty()) stack.back().children_us += us;
+      }
+    }
+  }
+  std::vector<std::pair<double, std::string>> rows;
+  for (const auto& [name, v] : self_us) rows.emplace_back(v.first, name);
+  std::sort(rows.rbegin(), rows.rend());
+  std::printf("profile of one step (%.0f ms wall; %.0f ms in operators, %.0f %% of it in backward nodes "
+              "and the operators they call directly):\n", step_ms, total_us / 1e3, 100 * backward_us / std::max(total_us, 1.0));
+  for (size_t i = 0; i < std::min<size_t>(rows.size(), 15); ++i) {
+    std::printf("  %6.1f ms %5.1f %%  %6d calls  %s\n", rows[i].first / 1e3, 100 * rows[i].first / std::max(total_us, 1.0),
+                self_us[rows[i].second].second, rows[i].second.c_str());
+  }
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
-  int height = 96, width = 320, batch = 4, steps = 8, warmup = 2, threads = 0;
+  int height = 96, width = 320, batch = 4, steps = 8, warmup = 2, threads = 0, profile = 0;
   for (int i = 1; i + 1 < argc; i += 2) {
     const std::string k = argv[i];
     const int v = std::atoi(argv[i + 1]);
@@ -53,6 +96,7 @@ int main(int argc, char** argv) {
     else if (k == "--steps") steps = v;
     else if (k == "--warmup") warmup = v;
     else if (k == "--threads") threads = v;
+    else if (k == "--profile") profile = v;
   }
   const int n_threads = fd::core::set_num_threads(threads);
   torch::manual_seed(0);
@@ -66,7 +110,13 @@ int main(int argc, char** argv) {
   std::vector<torch::Tensor> images;
   for (int i = 0; i < 3; ++i) images.push_back(torch::rand({batch, 3, height, width}));
   std::vector<double> times;
-  for (int s = 0; s < warmup + steps; ++s) {
+  const int profiled = profile != 0 ? 1 : 0;
+  for (int s = 0; s < warmup + steps + profiled; ++s) {
+    const bool profiling = s == warmup + steps;
+    if (profiling) {
+      torch::autograd::profiler::enableProfilerLegacy(
+          torch::profiler::impl::ProfilerConfig(torch::profiler::impl::ProfilerState::CPU));
+    }
     const auto t0 = std::chrono::steady_clock::now();
     optimizer.zero_grad();
     auto out = depth->forward(images[0]);
@@ -81,7 +131,11 @@ int main(int argc, char** argv) {
     loss.backward();
     optimizer.step();
     const double dt = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    if (s >= warmup) times.push_back(dt);
+    if (profiling) {
+      print_profile(torch::autograd::profiler::disableProfilerLegacy(), dt * 1e3);
+    } else if (s >= warmup) {
+      times.push_back(dt);
+    }
   }
   const double ips = batch / median(times);
   // ~107 GFLOP of convolution per 192x640 image for this step (REFERENCE.md), scaled by pixels.

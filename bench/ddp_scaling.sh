@@ -17,7 +17,7 @@ cores=$(nproc)
 src="$(cd "$(dirname "$0")/.." && pwd)"
 mkdir -p "$work"
 [ -f "$work/data/sequences/00/times.txt" ] ||
-  "$bin" make_synthetic --out "$work/data" --sequences 00,09 --frames 40 --height $height --width $width --no-velodyne > /dev/null
+  "$bin" make_synthetic --out "$work/data" --sequences 00,09 --frames 40 --height $height --width $width --no-velodyne > /dev/null 2>&1
 run() {  # run OUT THREADS BATCH
   echo "$bin train_mono --config $src/configs/synthetic/mono.yaml --set data.root=$work/data --set data.height=$height"\
        "--set data.width=$width --set data.train_sequences=00 --set data.test_sequences=09 --set data.num_workers=1"\

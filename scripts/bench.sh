@@ -42,6 +42,9 @@ for cfg in "96 320 4" "192 640 2"; do
   awk -v c="$c" -v p="$p" -v s="$1x$2" 'BEGIN { printf "ratio C++/Python at %s: %.2fx (target >= 1.5x)\n", s, c / p }'
 done
 
+echo "== where the training step's time goes (LibTorch profiler, self time per operator)"
+build/bench/bench_train_step --height 96 --width 320 --batch 4 --steps 1 --profile 1 | head -16
+
 echo "== data-parallel train_mono: 1 process against 2 on the same cores (c10d / Gloo)"
 ddp_steps=12
 [ $quick -eq 1 ] && ddp_steps=5

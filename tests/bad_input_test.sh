@@ -6,14 +6,8 @@ set -u
 bin="$1"
 work="$2"
 src="$3"
-rm -rf "$work"
-mkdir -p "$work"
-fail=0
+source "$(dirname "$0")/lib.sh" "$work"
 cases=0
-check() {  # check NAME CONDITION...
-  local name="$1"; shift
-  if "$@"; then echo "ok: $name"; else echo "FAILED: $name"; fail=1; fi
-}
 expect_error() {  # expect_error NAME PATTERN ARGS...
   local name="$1" pattern="$2"; shift 2
   cases=$((cases + 1))

@@ -5,13 +5,7 @@
 set -u
 bin="$1"
 work="$2"
-rm -rf "$work"
-mkdir -p "$work"
-fail=0
-check() {  # check NAME CONDITION...
-  local name="$1"; shift
-  if "$@"; then echo "ok: $name"; else echo "FAILED: $name"; fail=1; fi
-}
+source "$(dirname "$0")/lib.sh" "$work"
 
 "$bin" make_synthetic --out "$work/data" --sequences 00,09 --frames 6 --height 64 --width 192 \
   --seed 3 > "$work/make.log" 2>&1

@@ -13,13 +13,7 @@ worker="$1"
 bin="$2"
 work="$3"
 src="$4"
-rm -rf "$work"
-mkdir -p "$work"
-fail=0
-check() {  # check NAME CONDITION...
-  local name="$1"; shift
-  if "$@"; then echo "ok: $name"; else echo "FAILED: $name"; fail=1; fi
-}
+source "$(dirname "$0")/lib.sh" "$work"
 port=$((20000 + RANDOM % 30000))
 # two NAME ARGS...: ranks 0 and 1 of "worker train ARGS" with the launch variables; sets rc0, rc1.
 two() {
