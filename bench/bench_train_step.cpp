@@ -1,12 +1,14 @@
 // Training-step throughput of DepthNet + PoseNet (Monodepth2's step: ResNet-18 depth, separate
 // ResNet-18 PoseNet, frames {0,-1,+1}, 4 scales, full-resolution L_mono), and the machine's sgemm
 // peak for the achieved-GFLOP/s ratio.
-//   bench_train_step [--height H --width W --batch B --steps N --warmup K --threads T --profile 1]
+//   bench_train_step [--height H --width W --batch B --steps N --warmup K --threads T --profile 1 --bf16 1
+//                    --channels-last 1]
 // Prints one line per configuration: median img/s over the timed steps. --profile 1 adds one
 // step under LibTorch's profiler and prints where its time goes: self time per operator (time in
 // the operator minus the operators it called), the top ones and the forward/backward split.
 #include <torch/torch.h>
 
+#include <ATen/autocast_mode.h>
 #include <torch/csrc/autograd/profiler_legacy.h>
 
 #include <algorithm>
@@ -86,7 +88,7 @@ void print_profile(const torch::autograd::profiler::thread_event_lists& lists, d
 }  // namespace
 
 int main(int argc, char** argv) {
-  int height = 96, width = 320, batch = 4, steps = 8, warmup = 2, threads = 0, profile = 0;
+  int height = 96, width = 320, batch = 4, steps = 8, warmup = 2, threads = 0, profile = 0, bf16 = 0, channels_last = 0;
   for (int i = 1; i + 1 < argc; i += 2) {
     const std::string k = argv[i];
     const int v = std::atoi(argv[i + 1]);
@@ -97,6 +99,8 @@ int main(int argc, char** argv) {
     else if (k == "--warmup") warmup = v;
     else if (k == "--threads") threads = v;
     else if (k == "--profile") profile = v;
+    else if (k == "--bf16") bf16 = v;
+    else if (k == "--channels-last") channels_last = v;
   }
   const int n_threads = fd::core::set_num_threads(threads);
   torch::manual_seed(0);
@@ -109,6 +113,12 @@ int main(int argc, char** argv) {
   auto inv_K = torch::linalg::inv(K);
   std::vector<torch::Tensor> images;
   for (int i = 0; i < 3; ++i) images.push_back(torch::rand({batch, 3, height, width}));
+  if (channels_last) {
+    for (auto& p : params) {
+      if (p.dim() == 4) p.set_data(p.data().contiguous(torch::MemoryFormat::ChannelsLast));
+    }
+    for (auto& im : images) im = im.contiguous(torch::MemoryFormat::ChannelsLast);
+  }
   std::vector<double> times;
   const int profiled = profile != 0 ? 1 : 0;
   for (int s = 0; s < warmup + steps + profiled; ++s) {
@@ -119,15 +129,25 @@ int main(int argc, char** argv) {
     }
     const auto t0 = std::chrono::steady_clock::now();
     optimizer.zero_grad();
+    if (bf16) {
+      at::autocast::set_cpu_enabled(true);
+      at::autocast::set_autocast_cpu_dtype(at::kBFloat16);
+    }
     auto out = depth->forward(images[0]);
     fd::losses::MonoLossInputs in;
     in.target = images[0];
     in.sources = {images[1], images[2]};
     in.src_from_tgt = {pose->forward(images[0], images[1], -1), pose->forward(images[0], images[2], 1)};
     in.disp = out.disp;
+    if (bf16) {
+      // The networks under autocast, the geometry and the loss in float32.
+      at::autocast::set_cpu_enabled(false);
+      for (auto& d : in.disp) d = d.to(torch::kFloat32);
+    }
     in.K = K;
     in.inv_K = inv_K;
     auto loss = fd::losses::mono_loss(in, {}).total;
+    if (bf16) at::autocast::clear_cache();
     loss.backward();
     optimizer.step();
     const double dt = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
@@ -141,9 +161,9 @@ int main(int argc, char** argv) {
   // ~107 GFLOP of convolution per 192x640 image for this step (REFERENCE.md), scaled by pixels.
   const double gflop_per_image = 107.0 * (static_cast<double>(height) * width) / (192.0 * 640.0);
   const double peak = sgemm_gflops();
-  std::printf("cpp train step %dx%d batch %d threads %d: %.3f img/s (median of %d steps), "
+  std::printf("cpp train step %dx%d batch %d threads %d%s%s: %.3f img/s (median of %d steps), "
               "%.1f GFLOP/s achieved, sgemm peak %.1f GFLOP/s (%.0f %%)\n",
-              height, width, batch, n_threads, ips, steps, ips * gflop_per_image, peak,
+              height, width, batch, n_threads, bf16 ? " bf16" : "", channels_last ? " channels-last" : "", ips, steps, ips * gflop_per_image, peak,
               100.0 * ips * gflop_per_image / peak);
   return 0;
 }

@@ -88,7 +88,9 @@ void run_file_parser() {
   } else if (g_target == "times") {
     fd::data::read_times(g_file);
   } else if (g_target == "pfm") {
-    fd::io::read_pfm(g_file);
+    const auto info = fd::io::read_pfm_info(g_file);
+    const auto image = fd::io::read_pfm(g_file);  // must agree with the header-only reader
+    if (image.size(-1) != info.width || image.size(-2) != info.height) finding("read_pfm and read_pfm_info disagree");
   } else if (g_target == "npy") {
     fd::io::read_npy(g_file);
   } else if (g_target == "png") {

@@ -128,6 +128,8 @@ expect_error "wrong type (list for a number)" "train.lr" train_mono "${mono[@]}"
 expect_error "out of range: batch size 0" "train.batch_size" train_mono "${mono[@]}" "${root[@]}" --set train.batch_size=0
 expect_error "out of range: height not a multiple of 32" "data.height" train_mono "${mono[@]}" "${root[@]}" --set data.height=100
 expect_error "out of range: negative learning rate" "train.lr" train_mono "${mono[@]}" "${root[@]}" --set train.lr=-1
+expect_error "unknown autocast type" "train.autocast must be none or bf16" train_mono "${mono[@]}" "${root[@]}" \
+  --set train.autocast=fp16
 expect_error "unknown choice" "model.pose.source" train_mono "${mono[@]}" "${root[@]}" --set model.pose.source=imu
 expect_error "missing config file" "$work/nope.yaml" train_mono --config "$work/nope.yaml"
 fusion=("--config" "$src/configs/synthetic/fusion.yaml" "${root[@]}" --set data.height=64 --set data.width=192

@@ -111,6 +111,7 @@ void visit(V& v, train::TrainOptions& o) {
   v.field("val_every", o.val_every);
   v.field("val_batches", o.val_batches);
   v.field("max_bad_steps", o.max_bad_steps);
+  v.field("autocast", o.autocast);
 }
 
 template <typename V>

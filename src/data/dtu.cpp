@@ -139,6 +139,10 @@ DtuDataset::DtuDataset(const DtuOptions& options) : options_(options) {
                     options_.num_sources, " needed");
       io::require_exists(image_path(options_, scan, static_cast<int>(v)), "DTU image");
       io::require_exists(depth_path(options_, scan, static_cast<int>(v)), "DTU depth map");
+      // Headers up front: a bad or truncated depth map fails here with its path, not mid-run.
+      const auto depth = io::read_pfm_info(depth_path(options_, scan, static_cast<int>(v)));
+      FD_CHECK_FILE(depth.channels == 1, "DTU depth map ", depth_path(options_, scan, static_cast<int>(v)),
+                    " must be a single-channel PFM ('Pf'), found 'PF'");
       items_.push_back({scan, static_cast<int>(v)});
     }
   }

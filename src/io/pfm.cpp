@@ -2,6 +2,8 @@
 
 #include <torch/torch.h>
 
+#include <cmath>
+#include <algorithm>
 #include <cstring>
 #include <fstream>
 #include <iterator>
@@ -24,30 +26,57 @@ std::string next_token(const std::string& data, size_t& pos) {
 
 }  // namespace
 
+namespace {
+
+// The header of a PFM held in `data` (the whole file, or at least its first bytes when
+// file_size says how long the file is); checks that the payload fits the file.
+PfmInfo parse_header(const std::string& data, size_t file_size, const std::string& path) {
+  size_t pos = 0;
+  const std::string magic = next_token(data, pos);
+  FD_CHECK_FILE(magic == "Pf" || magic == "PF", "not a PFM file (expected 'Pf' or 'PF' header): ", path);
+  PfmInfo info;
+  info.channels = magic == "PF" ? 3 : 1;
+  try {
+    info.width = std::stoll(next_token(data, pos));
+    info.height = std::stoll(next_token(data, pos));
+    info.scale = std::stod(next_token(data, pos));
+  } catch (const std::exception&) {
+    FD_CHECK_FILE(false, "malformed PFM header (expected width, height, scale): ", path);
+  }
+  FD_CHECK_FILE(info.width > 0 && info.height > 0 && info.width <= (1 << 20) && info.height <= (1 << 20) &&
+                    info.scale != 0 && std::isfinite(info.scale),
+                "malformed PFM header in ", path, ": width=", info.width, " height=", info.height,
+                " scale=", info.scale);
+  FD_CHECK_FILE(pos < data.size(), "truncated PFM file: ", path);
+  info.offset = pos + 1;  // the single whitespace character after the scale
+  const size_t bytes = static_cast<size_t>(info.width * info.height * info.channels) * 4;
+  FD_CHECK_FILE(file_size >= info.offset && file_size - info.offset >= bytes, "truncated PFM data in ", path,
+                ": expected ", bytes, " bytes, found ", file_size >= info.offset ? file_size - info.offset : 0);
+  return info;
+}
+
+}  // namespace
+
+PfmInfo read_pfm_info(const std::string& path) {
+  std::ifstream in(path, std::ios::binary | std::ios::ate);
+  FD_CHECK_FILE(in.good(), "cannot open PFM file ", path);
+  const auto size = static_cast<size_t>(in.tellg());
+  in.seekg(0);
+  std::string head(std::min<size_t>(size, 256), '\0');
+  in.read(head.data(), static_cast<std::streamsize>(head.size()));
+  return parse_header(head, size, path);
+}
+
 torch::Tensor read_pfm(const std::string& path) {
   std::ifstream in(path, std::ios::binary);
   FD_CHECK_FILE(in.good(), "cannot open PFM file ", path);
   const std::string data((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-  size_t pos = 0;
-  const std::string magic = next_token(data, pos);
-  FD_CHECK_FILE(magic == "Pf" || magic == "PF", "not a PFM file (expected 'Pf' or 'PF' header): ", path);
-  const int channels = magic == "PF" ? 3 : 1;
-  int64_t width = 0, height = 0;
-  double scale = 0;
-  try {
-    width = std::stoll(next_token(data, pos));
-    height = std::stoll(next_token(data, pos));
-    scale = std::stod(next_token(data, pos));
-  } catch (const std::exception&) {
-    FD_CHECK_FILE(false, "malformed PFM header (expected width, height, scale): ", path);
-  }
-  FD_CHECK_FILE(width > 0 && height > 0 && width <= (1 << 20) && height <= (1 << 20) && scale != 0,
-                "malformed PFM header in ", path, ": width=", width, " height=", height, " scale=", scale);
-  FD_CHECK_FILE(pos < data.size(), "truncated PFM file: ", path);
-  ++pos;  // the single whitespace character after the scale
+  const PfmInfo info = parse_header(data, data.size(), path);
+  const int64_t width = info.width, height = info.height;
+  const int channels = info.channels;
+  const double scale = info.scale;
+  const size_t pos = info.offset;
   const size_t bytes = static_cast<size_t>(width * height * channels) * 4;
-  FD_CHECK_FILE(data.size() - pos >= bytes, "truncated PFM data in ", path, ": expected ", bytes,
-                " bytes, found ", data.size() - pos);
   auto t = torch::empty({height, width, channels}, torch::kFloat32);
   std::memcpy(t.data_ptr(), data.data() + pos, bytes);
   if (scale > 0) {  // big-endian payload

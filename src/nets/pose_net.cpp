@@ -1,5 +1,7 @@
 #include "fusiondepth/nets/pose_net.h"
 
+#include <c10/core/impl/LocalDispatchKeySet.h>
+
 #include <torch/torch.h>
 
 #include "fusiondepth/geometry/se3.h"
@@ -31,19 +33,20 @@ PoseParameters PoseNetImpl::forward_parameters(const torch::Tensor& first,
   auto x = torch::relu(squeeze_->forward(features.back()));
   x = torch::relu(pose0_->forward(x));
   x = torch::relu(pose1_->forward(x));
-  x = 0.01 * pose2_->forward(x).mean({2, 3});  // [B,6]
+  // float32 from here on, also when the network ran under autocast (bf16/fp16).
+  x = 0.01 * pose2_->forward(x).to(torch::kFloat32).mean({2, 3});  // [B,6]
   return {x.slice(1, 0, 3).contiguous(), x.slice(1, 3, 6).contiguous()};
 }
 
 torch::Tensor PoseNetImpl::forward(const torch::Tensor& target, const torch::Tensor& source,
                                    int frame_id) {
   TORCH_CHECK(frame_id != 0, "PoseNet: frame_id must be non-zero (the source frame's offset)");
-  if (frame_id < 0) {
-    const auto p = forward_parameters(source, target);
-    return geometry::pose_from_axis_angle(p.axis_angle, p.translation, /*invert=*/true);
-  }
-  const auto p = forward_parameters(target, source);
-  return geometry::pose_from_axis_angle(p.axis_angle, p.translation, /*invert=*/false);
+  const bool invert = frame_id < 0;
+  const auto p = invert ? forward_parameters(source, target) : forward_parameters(target, source);
+  // The rotation in float32 even under autocast (mm/bmm would otherwise run in bf16/fp16).
+  c10::impl::ExcludeDispatchKeyGuard no_autocast(
+      c10::DispatchKeySet({c10::DispatchKey::AutocastCPU, c10::DispatchKey::AutocastCUDA}));
+  return geometry::pose_from_axis_angle(p.axis_angle, p.translation, invert);
 }
 
 }  // namespace fd::nets

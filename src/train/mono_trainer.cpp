@@ -1,5 +1,7 @@
 #include "fusiondepth/train/mono_trainer.h"
 
+#include <ATen/autocast_mode.h>
+
 #include <torch/torch.h>
 
 #include <memory>
@@ -12,6 +14,33 @@
 #include "fusiondepth/nets/pose_net.h"
 
 namespace fd::train {
+
+AutocastGuard::AutocastGuard(bool enabled, const torch::Device& device) : enabled_(enabled), cuda_(device.is_cuda()) {
+  if (!enabled_) return;
+  if (cuda_) {
+    previous_ = at::autocast::is_enabled();
+    previous_type_ = at::autocast::get_autocast_gpu_dtype();
+    at::autocast::set_autocast_gpu_dtype(at::kBFloat16);
+    at::autocast::set_enabled(true);
+  } else {
+    previous_ = at::autocast::is_cpu_enabled();
+    previous_type_ = at::autocast::get_autocast_cpu_dtype();
+    at::autocast::set_autocast_cpu_dtype(at::kBFloat16);
+    at::autocast::set_cpu_enabled(true);
+  }
+}
+
+AutocastGuard::~AutocastGuard() {
+  if (!enabled_) return;
+  if (cuda_) {
+    at::autocast::set_enabled(previous_);
+    at::autocast::set_autocast_gpu_dtype(previous_type_);
+  } else {
+    at::autocast::set_cpu_enabled(previous_);
+    at::autocast::set_autocast_cpu_dtype(previous_type_);
+  }
+  at::autocast::clear_cache();
+}
 
 void MonoTrainerOptions::Check() const {
   data.Check();
@@ -105,9 +134,17 @@ TrainResult train_mono(const MonoTrainerOptions& o) {
     for (int f : aug.batch.frame_ids) {
       if (f != 0) sources.push_back(f);
     }
-    const auto disp = depth->forward(aug.inputs[aug.batch.slot(0)]).disp;
-    const auto loss =
-        losses::mono_loss(mono_loss_inputs(aug, sources, disp, o.pose.source, pose ? pose.get() : nullptr), o.loss);
+    // train.autocast: the DepthNet and PoseNet in bfloat16, the geometry and the loss in float32
+    // (PoseNet builds its rotation in float32 itself).
+    std::vector<torch::Tensor> disp;
+    losses::MonoLossInputs inputs;
+    {
+      AutocastGuard autocast(o.train.autocast == "bf16", device);
+      disp = depth->forward(aug.inputs[aug.batch.slot(0)]).disp;
+      for (auto& d : disp) d = d.to(torch::kFloat32);
+      inputs = mono_loss_inputs(aug, sources, disp, o.pose.source, pose ? pose.get() : nullptr);
+    }
+    const auto loss = losses::mono_loss(inputs, o.loss);
     StepOutput out;
     out.loss = loss.total;
     out.metrics = {loss.reprojection.empty() ? 0.0 : loss.reprojection[0].item<double>(), loss.automask_fraction};

@@ -17,6 +17,8 @@ void MvsTrainerOptions::Check() const {
   mvs.Check();
   loss.Check();
   train.Check();
+  FD_CHECK_ARG(train.autocast == "none", "train.autocast is supported by train_mono only so far, got '",
+               train.autocast, "' for train_mvs");
   FD_CHECK_ARG(data.frame_ids.size() >= 2, "data.frame_ids needs at least one source frame besides 0");
   FD_CHECK_ARG(loss.stage_weights.size() == mvs.num_depths.size(), "loss.mvs_stage_weights has ",
                loss.stage_weights.size(), " entries but model.mvs.num_depths has ", mvs.num_depths.size());

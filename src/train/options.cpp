@@ -21,6 +21,7 @@ void TrainOptions::Check() const {
   FD_CHECK_ARG(val_every >= 0, "train.val_every must be >= 0, got ", val_every);
   FD_CHECK_ARG(val_batches >= 1, "train.val_batches must be >= 1, got ", val_batches);
   FD_CHECK_ARG(max_bad_steps >= 1, "train.max_bad_steps must be >= 1, got ", max_bad_steps);
+  FD_CHECK_ARG(autocast == "none" || autocast == "bf16", "train.autocast must be none or bf16, got '", autocast, "'");
   const bool cuda_n = device.rfind("cuda:", 0) == 0 && device.size() > 5 &&
                       device.find_first_not_of("0123456789", 5) == std::string::npos;
   FD_CHECK_ARG(device == "auto" || device == "cpu" || device == "cuda" || cuda_n,

@@ -173,6 +173,16 @@ TEST(Pfm, RejectsBadHeadersAndTruncation) {
   EXPECT_NE(msg.find("short.pfm"), std::string::npos) << msg;
   write_text(dir + "/dims.pfm", "Pf\nx 4\n-1\n");
   EXPECT_THROW(read_pfm(dir + "/dims.pfm"), core::FileError);
+  // The header alone: the same checks without reading the payload.
+  msg = error_of([&] { read_pfm_info(dir + "/short.pfm"); });
+  EXPECT_NE(msg.find("truncated PFM data in " + dir + "/short.pfm: expected 64 bytes, found 20"), std::string::npos) << msg;
+  write_pfm(dir + "/good.pfm", torch::rand({3, 5, 7}));
+  const auto info = read_pfm_info(dir + "/good.pfm");
+  EXPECT_EQ(info.width, 7);
+  EXPECT_EQ(info.height, 5);
+  EXPECT_EQ(info.channels, 3);
+  EXPECT_LT(info.scale, 0);
+  EXPECT_EQ(info.offset, std::string("PF\n7 5\n-1\n").size());
 }
 
 TEST(Ply, RoundTripsPointsAndColours) {

@@ -128,6 +128,26 @@ TEST(TrainMono, OverfitsOneTinyBatch) {
   EXPECT_LT(final_loss, 0.85 * first) << "first " << first << " last " << final_loss;
 }
 
+// train.autocast = bf16: the networks run in bfloat16, the loss stays float32 and finite, the
+// weights and the optimiser state stay float32.
+TEST(TrainMono, Bf16AutocastTrainsInFloat32Weights) {
+  const auto dir = temp_dir();
+  auto o = tiny_options(tiny_dataset(dir + "/data"), dir + "/run");
+  o.train.num_steps = 2;
+  o.train.checkpoint_every = 0;
+  o.train.autocast = "bf16";
+  const auto r = train_mono(o);
+  EXPECT_EQ(r.steps, 2);
+  EXPECT_EQ(r.skipped_steps, 0);
+  EXPECT_TRUE(std::isfinite(r.final_loss));
+  nets::DepthNet net(o.depth);
+  NamedModules named{{"depth", net.get()}};
+  load_checkpoint(dir + "/run/last.pt", named, nullptr);
+  for (const auto& p : net->parameters()) ASSERT_EQ(p.scalar_type(), torch::kFloat32);
+  o.train.autocast = "fp16";
+  EXPECT_NE(error_of([&] { o.Check(); }).find("train.autocast must be none or bf16"), std::string::npos);
+}
+
 TEST(TrainMono, CheckpointResumeIsExactAndEvaluates) {
   const auto dir = temp_dir();
   const auto root = tiny_dataset(dir + "/data");
