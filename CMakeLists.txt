@@ -18,7 +18,7 @@ list(APPEND CMAKE_MODULE_PATH "${CMAKE_CURRENT_SOURCE_DIR}/cmake")
 include(FusionDepthHelpers)
 
 find_package(Torch REQUIRED)
-find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs videoio)
 find_package(yaml-cpp REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(Threads REQUIRED)
@@ -41,13 +41,16 @@ set(FD_SOURCES
   src/geometry/camera.cpp
   src/geometry/se3.cpp
   src/geometry/projection.cpp
+  src/geometry/voxel_grid.cpp
   src/io/image.cpp
   src/io/npy.cpp
   src/io/pfm.cpp
   src/io/colormap.cpp
   src/io/ply.cpp
   src/io/text.cpp
+  src/io/video.cpp
   src/data/sample.cpp
+  src/data/frame_source.cpp
   src/data/kitti_odometry.cpp
   src/data/velodyne.cpp
   src/data/loader.cpp
@@ -59,6 +62,7 @@ set(FD_SOURCES
   src/nets/depth_net.cpp
   src/nets/pose_net.cpp
   src/nets/cas_mvsnet.cpp
+  src/nets/export.cpp
   src/losses/photometric.cpp
   src/losses/mvs_loss.cpp
   src/train/checkpoint.cpp
@@ -78,6 +82,7 @@ set(FD_SOURCES
   src/eval/evaluate.cpp
   src/eval/sparsification.cpp
   src/eval/fusion_eval.cpp
+  src/eval/stream_infer.cpp
 )
 add_library(fusiondepth SHARED ${FD_SOURCES})
 add_library(fusiondepth::fusiondepth ALIAS fusiondepth)
@@ -109,6 +114,7 @@ add_executable(fusiondepth_cli
   apps/cmd_train_mvs.cpp
   apps/cmd_train_fusion.cpp
   apps/cmd_infer.cpp
+  apps/cmd_export.cpp
 )
 set_target_properties(fusiondepth_cli PROPERTIES OUTPUT_NAME fusiondepth
                       INSTALL_RPATH "$ORIGIN/../${CMAKE_INSTALL_LIBDIR}")

@@ -1,7 +1,12 @@
+#include <cstdio>
 #include <memory>
 
 #include "commands.h"
+#include "fusiondepth/core/check.h"
+#include "fusiondepth/data/kitti_odometry.h"
 #include "fusiondepth/data/synthetic.h"
+#include "fusiondepth/io/image.h"
+#include "fusiondepth/io/video.h"
 
 namespace fd::apps {
 
@@ -21,10 +26,26 @@ Runner add_make_synthetic(CLI::App& app) {
   app.add_option("--format", options->format, "Layout: kitti | dtu")->capture_default_str();
   app.add_option("--threads", options->threads, "Render threads (0 = all)")->capture_default_str();
   app.add_flag("--no-velodyne", *no_velodyne, "Do not write velodyne scans");
+  auto video = std::make_shared<double>(0.0);
+  app.add_option("--video-fps", *video,
+                 "kitti: also encode each sequence's image_2/ as sequences/SS/image_2.avi (Motion-JPEG) at this "
+                 "frame rate, an input for infer on video (0 = none)")
+      ->capture_default_str();
   return [=] {
     options->velodyne = !*no_velodyne;
     options->Check();
+    FD_CHECK_ARG(*video >= 0, "make_synthetic --video-fps must be >= 0, got ", *video);
+    FD_CHECK_ARG(*video == 0 || options->format == "kitti", "make_synthetic --video-fps needs --format kitti");
     data::make_synthetic(*out, *options);
+    if (*video > 0) {
+      for (const auto& seq : options->sequences) {
+        const auto dir = data::sequence_dir(*out, seq);
+        io::VideoWriter writer(dir + "/image_2.avi", *video);
+        for (int f = 0; f < options->frames; ++f) writer.write(io::read_rgb(dir + "/image_2/" + data::frame_name(f) + ".png"));
+        writer.close();
+        std::printf("make_synthetic: %s/image_2.avi (%d frames, %g fps)\n", dir.c_str(), options->frames, *video);
+      }
+    }
     return 0;
   };
 }

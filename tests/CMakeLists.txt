@@ -20,8 +20,10 @@ add_executable(fusiondepth_tests
   train/mvs_test.cpp
   train/loop_test.cpp
   nets/cas_mvsnet_test.cpp
+  nets/export_test.cpp
   eval/metrics_test.cpp
   eval/sparsification_test.cpp
+  eval/stream_test.cpp
   fusion/fusion_test.cpp
 )
 target_include_directories(fusiondepth_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
@@ -47,8 +49,12 @@ add_test(NAME cli.bad_input
 add_test(NAME cli.faults
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/fault_test.sh $<TARGET_FILE:fusiondepth_cli>
                  ${CMAKE_CURRENT_BINARY_DIR}/fault_work ${PROJECT_SOURCE_DIR})
+# Export, streaming inference on folders, sequences and video, point clouds.
+add_test(NAME cli.product
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/product_test.sh $<TARGET_FILE:fusiondepth_cli>
+                 ${CMAKE_CURRENT_BINARY_DIR}/product_work ${PROJECT_SOURCE_DIR})
 # COST: start these first, they are the longest.
-set_tests_properties(cli.bad_input cli.faults PROPERTIES TIMEOUT 600 COST 1000)
+set_tests_properties(cli.bad_input cli.faults cli.product PROPERTIES TIMEOUT 600 COST 1000)
 
 # Packaging: a tiny consumer project finds the package from the install tree and the build tree.
 foreach(route install build)

@@ -1,4 +1,6 @@
 #include "fusiondepth/eval/fusion_eval.h"
+#include "fusiondepth/eval/stream_infer.h"
+#include "fusiondepth/geometry/voxel_grid.h"
 
 #include <torch/torch.h>
 
@@ -21,6 +23,7 @@
 #include "fusiondepth/train/checkpoint.h"
 #include "fusiondepth/train/loop.h"
 #include "fusiondepth/train/mono_trainer.h"
+#include "fuser.h"
 
 namespace fd::eval {
 
@@ -39,71 +42,6 @@ bool FusedEvalOptions::median_scaling() const {
 
 namespace {
 
-using Clock = std::chrono::steady_clock;
-
-double since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
-
-void check_options(const FusedEvalOptions& o) {
-  o.data.Check();
-  o.depth.Check();
-  o.mvs.Check();
-  o.fusion.Check();
-  o.eval.Check();
-  FD_CHECK_ARG(o.depth.uncertainty, "the fusion needs the DepthNet's uncertainty head (model.depth.uncertainty: true)");
-  std::set<int> ids(o.data.frame_ids.begin(), o.data.frame_ids.end());
-  for (int f : o.fusion.offsets()) {
-    FD_CHECK_ARG(ids.count(f), "data.frame_ids must contain frame offset ", f, " of fusion.view_sets");
-  }
-  FD_CHECK_ARG(!o.depth_checkpoint.empty(), "the fused evaluation needs a DepthNet checkpoint");
-  FD_CHECK_ARG(!o.mvs_checkpoint.empty(), "the fused evaluation needs an MVSNet checkpoint (fusion.mvs_checkpoint)");
-}
-
-// The networks and one fused pass over a batch.
-struct Fuser {
-  explicit Fuser(const FusedEvalOptions& o) : options(o), device(train::resolve_device(o.device)) {
-    depth = train::load_depth_net(o.depth, o.depth_checkpoint, device);
-    mvs = nets::CascadeMvsNet(o.mvs);
-    train::NamedModules m{{"mvs", mvs.get()}};
-    train::load_checkpoint(o.mvs_checkpoint, m, nullptr);
-    mvs->to(device);
-    mvs->eval();
-    runs = fusion::schedule_runs(o.fusion.view_sets);
-    mvs_reference = fusion::run_index(runs, fusion::make_run(0, o.fusion.view_sets[0]));
-  }
-
-  struct Pass {
-    torch::Tensor mono_depth, mono_std;  // [B,1,H,W]
-    torch::Tensor mvs_depth;             // [B,1,H,W]: reference t, first view set
-    fusion::FusionResult fused;
-  };
-
-  Pass run(const data::Batch& batch) {
-    torch::NoGradGuard no_grad;
-    Pass p;
-    auto t0 = Clock::now();
-    const auto out = depth->forward(batch.image(0));
-    p.mono_depth = nets::disp_to_depth(out.disp[0], options.depth.min_depth, options.depth.max_depth);
-    p.mono_std = torch::exp(0.5 * out.log_var[0]);
-    seconds_mono += since(t0);
-    t0 = Clock::now();
-    const auto depths = fusion::run_mvs(*mvs, batch, runs, options.fusion.mvs_batch);
-    seconds_mvs += since(t0);
-    t0 = Clock::now();
-    const auto obs = fusion::observe(batch, runs, depths, options.fusion);
-    p.fused = fusion::fuse(p.mono_depth, p.mono_std, obs, options.fusion.filter, options.align_scale());
-    seconds_fusion += since(t0);
-    p.mvs_depth = depths[mvs_reference];
-    return p;
-  }
-
-  const FusedEvalOptions& options;
-  torch::Device device;
-  nets::DepthNet depth{nullptr};
-  nets::CascadeMvsNet mvs{nullptr};
-  std::vector<fusion::MvsRun> runs;
-  size_t mvs_reference = 0;
-  double seconds_mono = 0, seconds_mvs = 0, seconds_fusion = 0;
-};
 
 torch::Tensor resize_nearest(const torch::Tensor& map, int64_t h, int64_t w) {  // [1,1,.,.] -> [h,w]
   return F::interpolate(map, F::InterpolateFuncOptions().size(std::vector<int64_t>{h, w}).mode(torch::kNearest))[0][0];
@@ -116,8 +54,8 @@ torch::Tensor to_gt_size(const torch::Tensor& depth, const torch::Tensor& gt) { 
 }  // namespace
 
 FusedEvalResult evaluate_fused(const FusedEvalOptions& o) {
-  check_options(o);
-  Fuser fuser(o);
+  detail::check_options(o);
+  detail::Fuser fuser(o);
   data::KittiReadOptions read;
   read.load_depth = true;
   read.require_poses = true;
@@ -259,49 +197,26 @@ std::string fused_json(const FusedEvalResult& r) {
 }
 
 int64_t infer_fused(const std::string& out_dir, const FusedInferOptions& options) {
-  const auto& o = options.eval;
-  check_options(o);
-  FD_CHECK_ARG(options.ply_stride >= 1, "infer: ply stride must be >= 1");
-  Fuser fuser(o);
-  data::KittiReadOptions read;
-  read.require_poses = true;
-  data::KittiOdometry dataset(o.data, o.data.test_sequences, read);
-  io::create_directories(out_dir);
-  std::vector<torch::Tensor> points, colors;
-  core::ProgressOptions po;
-  po.unit = "frames";
-  core::Progress progress("infer fused", static_cast<int64_t>(dataset.size()), po);
+  StreamInferOptions so;
+  so.mode = "fused";
+  so.model = options.eval;
+  so.ply = options.ply;
+  so.voxel_size = options.voxel_size;
+  so.ply_stride = options.ply_stride;
+  so.Check();
+  FD_CHECK_ARG(!options.eval.data.test_sequences.empty(), "infer: no sequence given (data.test_sequences)");
+  geometry::VoxelGrid cloud(options.voxel_size);
   int64_t written = 0;
-  for (size_t i = 0; i < dataset.size(); ++i) {
-    progress.step();
-    if (i % static_cast<size_t>(o.eval.frame_stride) != 0) continue;
-    ++written;
-    const auto batch = data::collate({dataset.get(i)}).to(fuser.device);
-    const auto pass = fuser.run(batch);
-    const auto depth = pass.fused.depth.cpu();
-    const auto dir = fs::path(out_dir) / batch.sequences[0];
-    const auto stem = (dir / data::frame_name(batch.frames[0])).string();
-    io::write_depth_png(stem + ".png", depth[0][0]);
-    io::write_depth_preview(stem + "_depth.png", depth[0][0]);
-    if (options.ply && (written - 1) % options.ply_stride == 0) {
-      // Refined pixels only: the ones the consistency check confirmed.
-      const auto cam = geometry::backproject(depth, batch.inv_K.cpu())[0];  // [3,N]
-      const auto world_from_cam = batch.poses[batch.slot(0)][0].cpu().to(torch::kFloat32);
-      const auto world = torch::matmul(world_from_cam.slice(0, 0, 3).slice(1, 0, 3), cam) +
-                         world_from_cam.slice(0, 0, 3).slice(1, 3, 4);
-      const auto keep = pass.fused.refined.cpu().reshape({-1}) &
-                        (depth.reshape({-1}) < o.eval.max_depth);
-      points.push_back(world.t().index({keep}));
-      colors.push_back(batch.image(0).cpu()[0].reshape({3, -1}).t().index({keep}));
-    }
+  for (const auto& seq : options.eval.data.test_sequences) {
+    data::FrameSourceOptions fo;
+    fo.input = data::sequence_dir(options.eval.data.root, seq);
+    fo.height = options.eval.data.height;
+    fo.width = options.eval.data.width;
+    fo.intrinsics = options.eval.data.intrinsics;
+    auto source = data::open_frame_source(fo);
+    written += infer_stream(*source, (fs::path(out_dir) / seq).string(), so, options.ply ? &cloud : nullptr).frames;
   }
-  progress.finish();
-  if (options.ply) {
-    io::PointCloud cloud;
-    cloud.points = points.empty() ? torch::zeros({0, 3}) : torch::cat(points, 0).contiguous();
-    cloud.colors = colors.empty() ? torch::zeros({0, 3}) : torch::cat(colors, 0).contiguous();
-    io::write_ply((fs::path(out_dir) / "fused_points.ply").string(), cloud);
-  }
+  if (options.ply) io::write_ply((fs::path(out_dir) / "fused_points.ply").string(), cloud.cloud());
   return written;
 }
 

@@ -1,4 +1,5 @@
 #include "fusiondepth/eval/mono_eval.h"
+#include "fusiondepth/eval/stream_infer.h"
 
 #include <torch/torch.h>
 
@@ -112,41 +113,23 @@ MonoEvalResult evaluate_mono(const MonoEvalOptions& o) {
 
 int64_t infer_mono_folder(const std::string& input_dir, const std::string& out_dir,
                           const InferOptions& o) {
-  o.depth.Check();
-  FD_CHECK_ARG(o.format == "png" || o.format == "npy", "infer format must be png or npy, got '", o.format, "'");
   FD_CHECK_FILE(fs::is_directory(input_dir), "input folder not found: ", input_dir);
   FD_CHECK_ARG(!fs::exists(out_dir) || !fs::equivalent(input_dir, out_dir),
                "infer: the output folder must differ from the input folder (", out_dir, ")");
-  std::vector<fs::path> images;
-  for (const auto& e : fs::directory_iterator(input_dir)) {
-    auto ext = e.path().extension().string();
-    std::transform(ext.begin(), ext.end(), ext.begin(), ::tolower);
-    if (e.is_regular_file() && (ext == ".png" || ext == ".jpg" || ext == ".jpeg")) images.push_back(e.path());
-  }
-  std::sort(images.begin(), images.end());
-  FD_CHECK_FILE(!images.empty(), "no .png/.jpg images in ", input_dir);
-  const auto device = train::resolve_device(o.device);
-  auto net = train::load_depth_net(o.depth, o.checkpoint, device);
-  io::create_directories(out_dir);
-  core::ProgressOptions po;
-  po.unit = "img";
-  core::Progress progress("infer mono", static_cast<int64_t>(images.size()), po);
-  for (const auto& path : images) {
-    io::ImageSize size;
-    auto image = io::read_rgb(path.string(), o.height, o.width, &size);
-    auto inv = predict_inv_depth(net, image.unsqueeze(0).to(device), o.depth).cpu();
-    auto depth = io::resize_depth(1.0 / inv[0][0].clamp_min(1e-6), size.height, size.width);
-    const auto stem = (fs::path(out_dir) / path.stem()).string();
-    if (o.format == "png") {
-      io::write_depth_png(stem + ".png", depth);
-    } else {
-      io::write_npy(stem + ".npy", depth.contiguous());
-    }
-    if (o.previews) io::write_depth_preview(stem + "_depth.png", depth);
-    progress.step();
-  }
-  progress.finish();
-  return static_cast<int64_t>(images.size());
+  data::FrameSourceOptions so;
+  so.input = input_dir;
+  so.height = o.height;
+  so.width = o.width;
+  StreamInferOptions io;
+  io.mode = "mono";
+  io.model.depth = o.depth;
+  io.model.depth_checkpoint = o.checkpoint;
+  io.model.device = o.device;
+  io.format = o.format;
+  io.previews = o.previews;
+  io.Check();
+  auto source = data::open_frame_source(so);
+  return infer_stream(*source, out_dir, io).frames;
 }
 
 }  // namespace fd::eval

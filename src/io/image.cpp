@@ -11,6 +11,7 @@
 
 #include "fusiondepth/core/check.h"
 #include "fusiondepth/io/text.h"
+#include "mat.h"
 
 namespace fd::io {
 
@@ -100,10 +101,9 @@ ImageSize read_image_size(const std::string& path) {
   return {image.cols, image.rows};
 }
 
-torch::Tensor read_rgb(const std::string& path, int height, int width, ImageSize* native) {
-  cv::Mat bgr = imread_checked(path, cv::IMREAD_COLOR);
-  if (native != nullptr) *native = {bgr.cols, bgr.rows};
-  FD_CHECK_FILE(bgr.depth() == CV_8U, "expected an 8-bit colour image: ", path);
+namespace detail {
+
+torch::Tensor bgr_to_rgb_tensor(cv::Mat bgr, int height, int width) {
   if (height > 0 && width > 0 && (bgr.rows != height || bgr.cols != width)) {
     const bool shrink = width < bgr.cols && height < bgr.rows;
     cv::Mat resized;
@@ -117,8 +117,8 @@ torch::Tensor read_rgb(const std::string& path, int height, int width, ImageSize
   return t.permute({2, 0, 1}).to(torch::kFloat32).div_(255.0).contiguous();
 }
 
-void write_rgb(const std::string& path, const torch::Tensor& rgb) {
-  TORCH_CHECK(rgb.dim() == 3 && rgb.size(0) == 3, "write_rgb expects [3,H,W], got ", rgb.sizes());
+cv::Mat rgb_tensor_to_bgr(const torch::Tensor& rgb) {
+  TORCH_CHECK(rgb.dim() == 3 && rgb.size(0) == 3, "expected an RGB image [3,H,W], got ", rgb.sizes());
   auto hwc = (rgb.detach().to(torch::kCPU, torch::kFloat32).clamp(0, 1) * 255.0)
                  .round()
                  .to(torch::kUInt8)
@@ -128,7 +128,21 @@ void write_rgb(const std::string& path, const torch::Tensor& rgb) {
                 hwc.data_ptr<uint8_t>());
   cv::Mat bgr;
   cv::cvtColor(image, bgr, cv::COLOR_RGB2BGR);
-  imwrite_checked(path, bgr);
+  return bgr;
+}
+
+}  // namespace detail
+
+torch::Tensor read_rgb(const std::string& path, int height, int width, ImageSize* native) {
+  cv::Mat bgr = imread_checked(path, cv::IMREAD_COLOR);
+  if (native != nullptr) *native = {bgr.cols, bgr.rows};
+  FD_CHECK_FILE(bgr.depth() == CV_8U, "expected an 8-bit colour image: ", path);
+  return detail::bgr_to_rgb_tensor(bgr, height, width);
+}
+
+void write_rgb(const std::string& path, const torch::Tensor& rgb) {
+  TORCH_CHECK(rgb.dim() == 3 && rgb.size(0) == 3, "write_rgb expects [3,H,W], got ", rgb.sizes());
+  imwrite_checked(path, detail::rgb_tensor_to_bgr(rgb));
 }
 
 torch::Tensor read_depth_png(const std::string& path) {

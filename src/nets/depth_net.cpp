@@ -76,9 +76,9 @@ class DepthDecoderImpl : public torch::nn::Module {
     for (int i = 4; i >= 0; --i) {
       x = upconv0_[i]->forward(x);
       torch::elu_(x);
-      const std::vector<int64_t> size = {2 * x.size(2), 2 * x.size(3)};
-      x = torch::nn::functional::interpolate(
-          x, torch::nn::functional::InterpolateFuncOptions().size(size).mode(torch::kNearest));
+      // Nearest x2 by scale factor, not by output size: the same pixels, and a traced module
+      // (export) stays valid at any input size.
+      x = torch::upsample_nearest2d(x, c10::nullopt, std::vector<double>{2.0, 2.0});
       if (i > 0) {
         const auto& skip = features[i - 1];
         TORCH_CHECK(skip.size(2) == x.size(2) && skip.size(3) == x.size(3),

@@ -415,8 +415,26 @@ TEST(TrainFusion, TinyRunTrainsResumesAndEvaluates) {
   eval::FusedInferOptions io;
   io.eval = eo;
   io.ply = true;
-  EXPECT_EQ(eval::infer_fused(dir + "/infer", io), 5);
+  // Every frame is written: 2..6 fused, 0, 1, 7, 8 (no full window) with the DepthNet's depth.
+  EXPECT_EQ(eval::infer_fused(dir + "/infer", io), 9);
   EXPECT_TRUE(std::filesystem::exists(dir + "/infer/09/000002.png"));
+  EXPECT_TRUE(std::filesystem::exists(dir + "/infer/09/000000.png"));
+  EXPECT_TRUE(std::filesystem::exists(dir + "/infer/09/000002_std.png"));
+  {
+    std::ifstream csv(dir + "/infer/09/frames.csv");
+    std::string line;
+    int fused_rows = 0, rows = 0;
+    std::getline(csv, line);
+    EXPECT_EQ(line, "index,name,fused,refined_fraction,scale,seconds");
+    while (std::getline(csv, line)) {
+      ++rows;
+      const auto a = line.find(',');
+      const auto b = line.find(',', a + 1);
+      fused_rows += line.substr(b + 1, 1) == "1";
+    }
+    EXPECT_EQ(rows, 9);
+    EXPECT_EQ(fused_rows, 5);
+  }
   EXPECT_TRUE(std::filesystem::exists(dir + "/infer/fused_points.ply"));
 
   // Missing view-set frames are named.

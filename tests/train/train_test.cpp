@@ -203,7 +203,9 @@ TEST(TrainMono, CheckpointResumeIsExactAndEvaluates) {
   io_.width = 192;
   EXPECT_EQ(eval::infer_mono_folder(root + "/sequences/09/image_2", dir + "/infer", io_), 8);
   EXPECT_TRUE(std::filesystem::exists(dir + "/infer/000003.png"));
-  EXPECT_TRUE(std::filesystem::exists(dir + "/infer/000003_depth.png"));
+  EXPECT_TRUE(std::filesystem::exists(dir + "/infer/000003_preview.png"));
+  EXPECT_TRUE(std::filesystem::exists(dir + "/infer/000003_std.png"));
+  EXPECT_TRUE(std::filesystem::exists(dir + "/infer/frames.csv"));
 
   // A checkpoint of another architecture is rejected with the path.
   nets::DepthNetOptions other = full.depth;

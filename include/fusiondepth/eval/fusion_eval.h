@@ -63,12 +63,14 @@ std::string fused_json(const FusedEvalResult& result);
 struct FusedInferOptions {
   FusedEvalOptions eval;          // data.root/test_sequences name the sequence(s)
   bool ply = false;               // write out_dir/fused_points.ply (world frame, coloured)
+  double voxel_size = 0.05;       // metres: one averaged point per occupied voxel
   int ply_stride = 1;             // every n-th frame into the cloud
 };
 
-// Fused depth of every frame of the sequences (with poses) into out_dir/SS/NNNNNN.png (16-bit)
-// plus previews, and with ply the consistency-filtered refined points of all frames as one
-// point cloud. Returns the number of frames.
+// infer_stream (stream_infer.h) over every sequence of eval.data.test_sequences (with poses) into
+// out_dir/SS/ (NNNNNN.png 16-bit depth, NNNNNN_std.png, previews, frames.csv), and with ply the
+// consistency-filtered refined points of all sequences as one voxel-averaged point cloud.
+// Returns the number of frames written (every frame_stride-th, edge frames included).
 int64_t infer_fused(const std::string& out_dir, const FusedInferOptions& options);
 
 }  // namespace fd::eval

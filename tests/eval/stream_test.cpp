@@ -1,0 +1,301 @@
+// Streaming inference and its inputs: the voxel grid, video files, frame sources, and fused
+// inference on a video against the same frames read from the image folder.
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <string>
+#include <vector>
+
+#include "fusiondepth/data/frame_source.h"
+#include "fusiondepth/data/kitti_odometry.h"
+#include "fusiondepth/data/synthetic.h"
+#include "fusiondepth/eval/stream_infer.h"
+#include "fusiondepth/geometry/camera.h"
+#include "fusiondepth/geometry/voxel_grid.h"
+#include "fusiondepth/io/image.h"
+#include "fusiondepth/io/ply.h"
+#include "fusiondepth/io/video.h"
+#include "fusiondepth/nets/cas_mvsnet.h"
+#include "fusiondepth/nets/depth_net.h"
+#include "fusiondepth/train/checkpoint.h"
+#include "test_utils.h"
+
+namespace fd::eval {
+namespace {
+
+namespace fs = std::filesystem;
+using fd::testing::error_of;
+using fd::testing::temp_dir;
+
+bool contains(const std::string& text, const std::string& part) { return text.find(part) != std::string::npos; }
+
+TEST(VoxelGrid, AveragesPointsAndColoursPerVoxel) {
+  geometry::VoxelGrid grid(0.5);
+  // Two points in voxel (0,0,0), one in (2,0,0), one NaN (ignored), one at -0.1 (voxel -1).
+  const double nan = std::nan("");
+  auto p = torch::tensor(std::vector<double>{0.1, 0.1, 0.1, 0.3, 0.2, 0.4, 1.1, 0.0, 0.0, nan, 0.0, 0.0, -0.1, 0.0, 0.0})
+               .reshape({5, 3});
+  auto c = torch::tensor({0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 1.0, 0.0, 0.0, 0.5, 0.5, 0.5, 0.0, 1.0, 0.0}).reshape({5, 3});
+  grid.add(p, c);
+  EXPECT_EQ(grid.size(), 3);
+  EXPECT_EQ(grid.points_added(), 4);
+  const auto cloud = grid.cloud();
+  ASSERT_EQ(cloud.points.sizes(), (std::vector<int64_t>{3, 3}));
+  // First-hit order: (0,0,0) first, its mean (0.2, 0.15, 0.25), mid-grey.
+  EXPECT_NEAR(cloud.points[0][0].item<float>(), 0.2f, 1e-6);
+  EXPECT_NEAR(cloud.points[0][1].item<float>(), 0.15f, 1e-6);
+  EXPECT_NEAR(cloud.points[0][2].item<float>(), 0.25f, 1e-6);
+  EXPECT_EQ(cloud.colors[0][0].item<uint8_t>(), 128);
+  EXPECT_EQ(cloud.colors[1][0].item<uint8_t>(), 255);
+  EXPECT_NEAR(cloud.points[2][0].item<float>(), -0.1f, 1e-6);
+  // A second batch into an existing voxel moves its mean.
+  grid.add(torch::tensor({1.3f, 0.0f, 0.0f}).reshape({1, 3}), torch::tensor({1.0f, 0.0f, 0.0f}).reshape({1, 3}));
+  EXPECT_EQ(grid.size(), 3);
+  EXPECT_NEAR(grid.cloud().points[1][0].item<float>(), 1.2f, 1e-6);
+  EXPECT_TRUE(contains(error_of([] { geometry::VoxelGrid g(0.0); }), "voxel size"));
+}
+
+TEST(Video, WritesAndReadsBackMotionJpegFrames) {
+  const auto path = temp_dir() + "/clip.avi";
+  std::vector<torch::Tensor> frames;
+  {
+    io::VideoWriter writer(path, 5.0);
+    for (int i = 0; i < 6; ++i) {
+      // Smooth content (JPEG-friendly): a gradient that moves with i.
+      auto x = torch::linspace(0, 1, 96).reshape({1, 1, 96}).expand({3, 64, 96});
+      auto y = torch::linspace(0, 1, 64).reshape({1, 64, 1}).expand({3, 64, 96});
+      auto f = (0.5 * x + 0.3 * y + 0.03 * i).clamp(0, 1).contiguous();
+      f[1] = f[1] * 0.7;
+      frames.push_back(f);
+      writer.write(f);
+    }
+    EXPECT_TRUE(contains(error_of([&] { writer.write(torch::zeros({3, 32, 32})); }), "the first was 96x64"));
+    writer.close();
+  }
+  io::VideoReader reader(path);
+  EXPECT_EQ(reader.frame_count(), 6);
+  EXPECT_NEAR(reader.fps(), 5.0, 1e-6);
+  torch::Tensor rgb;
+  io::ImageSize native;
+  int n = 0;
+  while (reader.read(rgb, 0, 0, &native)) {
+    ASSERT_LT(n, 6);
+    EXPECT_EQ(native.width, 96);
+    EXPECT_EQ(native.height, 64);
+    EXPECT_LT((rgb - frames[static_cast<size_t>(n)]).abs().mean().item<double>(), 0.02) << "frame " << n;
+    ++n;
+  }
+  EXPECT_EQ(n, 6);
+  EXPECT_TRUE(contains(error_of([] { io::VideoReader r("/nonexistent/clip.avi"); }), "/nonexistent/clip.avi"));
+  const auto text = temp_dir("_text") + "/not_a_video.avi";
+  fd::testing::write_text(text, "hello");
+  EXPECT_TRUE(contains(error_of([&] { io::VideoReader r(text); }), "cannot open the video"));
+}
+
+// A tiny synthetic sequence, its frames encoded as a video, and random-weight checkpoints.
+struct StreamFixture : ::testing::Test {
+  static void SetUpTestSuite() {
+    dir = new std::string(temp_dir("_stream_fixture"));
+    data::SyntheticOptions so;
+    so.sequences = {"09"};
+    so.frames = 7;
+    so.height = 64;
+    so.width = 128;
+    so.seed = 11;
+    so.velodyne = false;
+    data::make_synthetic(*dir + "/data", so);
+    io::VideoWriter writer(*dir + "/seq.avi", 10.0);
+    for (int f = 0; f < 7; ++f) {
+      writer.write(io::read_rgb(*dir + "/data/sequences/09/image_2/" + data::frame_name(f) + ".png"));
+    }
+    writer.close();
+
+    torch::manual_seed(5);
+    nets::DepthNetOptions d;
+    d.init_depth = 10;
+    d.min_depth = 0.5;
+    d.max_depth = 80;
+    nets::DepthNet depth(d);
+    train::save_checkpoint(*dir + "/depth.pt", {{"depth", depth.get()}}, nullptr, {});
+    nets::CascadeMvsOptions m;
+    m.num_depths = {16, 8, 4};
+    nets::CascadeMvsNet mvs(m);
+    train::save_checkpoint(*dir + "/mvs.pt", {{"mvs", mvs.get()}}, nullptr, {});
+  }
+  static void TearDownTestSuite() {
+    delete dir;
+    dir = nullptr;
+  }
+
+  static StreamInferOptions options(const std::string& mode) {
+    StreamInferOptions o;
+    o.mode = mode;
+    o.model.data.root = *dir + "/data";
+    o.model.data.height = 64;
+    o.model.data.width = 128;
+    o.model.data.frame_ids = {0, -1, 1, -2, 2};
+    o.model.depth.init_depth = 10;
+    o.model.depth.min_depth = 0.5;
+    o.model.depth.max_depth = 80;
+    o.model.mvs.num_depths = {16, 8, 4};
+    o.model.pose_source = "gt";
+    o.model.fusion.consistency.max_relative_depth_error = 0.5;  // random weights agree with little
+    o.model.fusion.consistency.max_reprojection_error = 4;
+    o.model.depth_checkpoint = *dir + "/depth.pt";
+    o.model.mvs_checkpoint = *dir + "/mvs.pt";
+    o.model.device = "cpu";
+    return o;
+  }
+  static data::FrameSourceOptions source(const std::string& input) {
+    data::FrameSourceOptions s;
+    s.input = input;
+    s.height = 64;
+    s.width = 128;
+    return s;
+  }
+  static std::string* dir;
+};
+std::string* StreamFixture::dir = nullptr;
+
+TEST_F(StreamFixture, FrameSourcesReadFoldersSequencesAndVideosWithCalibAndPoses) {
+  const auto seq = *dir + "/data/sequences/09";
+  auto s = data::open_frame_source(source(seq));
+  EXPECT_EQ(s->kind(), "sequence");
+  EXPECT_EQ(s->size_hint(), 7);
+  EXPECT_TRUE(s->has_poses());
+  data::Frame f;
+  ASSERT_TRUE(s->next(f));
+  EXPECT_EQ(f.name, "000000");
+  EXPECT_EQ(f.image.sizes(), (std::vector<int64_t>{3, 64, 128}));
+  ASSERT_TRUE(s->K().defined());
+  // K as the dataset reader computes it, and poses of camera 2.
+  data::DatasetOptions d;
+  d.root = *dir + "/data";
+  d.height = 64;
+  d.width = 128;
+  d.frame_ids = {0};
+  data::KittiReadOptions read;
+  read.require_poses = true;
+  data::KittiOdometry dataset(d, {"09"}, read);
+  const auto sample = dataset.get(0);
+  EXPECT_TRUE(torch::allclose(s->K(), sample.K));
+  EXPECT_TRUE(torch::allclose(f.pose, sample.poses[0]));
+
+  // The same frames from the video, with calib and poses given as files.
+  auto vo = source(*dir + "/seq.avi");
+  vo.calib = seq + "/calib.txt";
+  vo.poses = *dir + "/data/poses/09.txt";
+  auto v = data::open_frame_source(vo);
+  EXPECT_EQ(v->kind(), "video");
+  EXPECT_EQ(v->size_hint(), 7);
+  data::Frame g;
+  ASSERT_TRUE(v->next(g));
+  EXPECT_EQ(g.name, "000000");
+  EXPECT_TRUE(torch::allclose(v->K(), s->K()));
+  EXPECT_TRUE(torch::allclose(g.pose, f.pose));
+  EXPECT_LT((g.image - f.image).abs().mean().item<double>(), 0.03);
+  int n = 1;
+  while (v->next(g)) ++n;
+  EXPECT_EQ(n, 7);
+
+  // A plain folder has no calibration or poses unless given.
+  auto i = data::open_frame_source(source(seq + "/image_2"));
+  EXPECT_EQ(i->kind(), "images");
+  EXPECT_FALSE(i->has_poses());
+  ASSERT_TRUE(i->next(f));
+  EXPECT_FALSE(i->K().defined());
+
+  // Bad inputs name the file.
+  auto missing = source(*dir + "/seq.avi");
+  missing.poses = *dir + "/nope.txt";
+  EXPECT_TRUE(contains(error_of([&] { data::open_frame_source(missing); }), "nope.txt"));
+  const auto short_poses = *dir + "/short_poses.txt";
+  fd::testing::write_text(short_poses, "1 0 0 0 0 1 0 0 0 0 1 0\n1 0 0 0 0 1 0 0 0 0 1 0\n");
+  auto shorter = source(seq + "/image_2");
+  shorter.poses = short_poses;
+  EXPECT_TRUE(contains(error_of([&] { data::open_frame_source(shorter); }), "2 poses for 7 images"));
+  auto video_short = source(*dir + "/seq.avi");
+  video_short.poses = short_poses;
+  auto vs = data::open_frame_source(video_short);
+  const auto msg = error_of([&] {
+    while (vs->next(g)) {
+    }
+  });
+  EXPECT_TRUE(contains(msg, "short_poses.txt: 2 poses, but the input has frame 2")) << msg;
+  EXPECT_TRUE(contains(error_of([&] { data::open_frame_source(source(*dir + "/depth.pt")); }), "not a video"));
+}
+
+TEST_F(StreamFixture, FusedInferenceOnAVideoMatchesTheImageFolder) {
+  auto o = options("fused");
+  o.ply = true;
+  o.voxel_size = 0.2;
+  const auto out_seq = *dir + "/out_seq";
+  auto seq = data::open_frame_source(source(*dir + "/data/sequences/09"));
+  const auto a = infer_stream(*seq, out_seq, o);
+  EXPECT_EQ(a.frames, 7);
+  EXPECT_EQ(a.fused_frames, 3);  // frames 2, 3, 4 have t-2 .. t+2
+  EXPECT_EQ(a.latency_frames, 2);
+  EXPECT_GT(a.seconds_per_frame, 0);
+
+  auto vo = source(*dir + "/seq.avi");
+  vo.calib = *dir + "/data/sequences/09/calib.txt";
+  vo.poses = *dir + "/data/poses/09.txt";
+  o.preview_video = *dir + "/previews.avi";
+  const auto out_video = *dir + "/out_video";
+  auto video = data::open_frame_source(vo);
+  const auto b = infer_stream(*video, out_video, o);
+  EXPECT_EQ(b.frames, 7);
+  EXPECT_EQ(b.fused_frames, 3);
+  for (int f = 0; f < 7; ++f) {
+    const auto name = data::frame_name(f);
+    const auto da = io::read_depth_png(out_seq + "/" + name + ".png");
+    const auto db = io::read_depth_png(out_video + "/" + name + ".png");
+    ASSERT_EQ(db.sizes(), da.sizes());
+    EXPECT_EQ(da.size(1), 128);
+    // Same depth up to the video's JPEG compression.
+    EXPECT_LT(((db - da).abs() / da.clamp_min(0.1)).mean().item<double>(), 0.05) << name;
+    EXPECT_TRUE(fs::exists(out_video + "/" + name + "_std.png"));
+    const auto preview = io::read_rgb(out_video + "/" + name + "_preview.png");
+    EXPECT_EQ(preview.sizes(), (std::vector<int64_t>{3, 64, 3 * 128}));  // input | depth | uncertainty
+  }
+  // The preview video has every frame.
+  io::VideoReader previews(*dir + "/previews.avi");
+  EXPECT_EQ(previews.frame_count(), 7);
+  // The point cloud: refined points only, at most one per voxel.
+  const auto cloud = io::read_ply(out_video + "/fused_points.ply");
+  EXPECT_EQ(cloud.points.size(0), b.ply_points);
+  EXPECT_GT(b.ply_points, 0);
+  EXPECT_LE(b.ply_points, b.ply_input_points);
+  std::ifstream csv(out_video + "/frames.csv");
+  std::string line;
+  std::getline(csv, line);
+  EXPECT_EQ(line, "index,name,fused,refined_fraction,scale,seconds");
+  int rows = 0;
+  while (std::getline(csv, line)) ++rows;
+  EXPECT_EQ(rows, 7);
+}
+
+TEST_F(StreamFixture, FusedModeNeedsPosesAndMonoModeRunsWithoutThem) {
+  auto plain = data::open_frame_source(source(*dir + "/data/sequences/09/image_2"));
+  const auto msg = error_of([&] { infer_stream(*plain, *dir + "/out_plain", options("fused")); });
+  EXPECT_TRUE(contains(msg, "needs intrinsics")) << msg;
+  auto o = options("mono");
+  o.format = "npy";
+  o.preview_video = *dir + "/mono_previews.avi";
+  auto video = data::open_frame_source(source(*dir + "/seq.avi"));
+  const auto r = infer_stream(*video, *dir + "/out_mono", o);
+  EXPECT_EQ(r.frames, 7);
+  EXPECT_EQ(r.fused_frames, 0);
+  EXPECT_EQ(r.latency_frames, 0);
+  EXPECT_TRUE(fs::exists(*dir + "/out_mono/000006.npy"));
+  EXPECT_TRUE(fs::exists(*dir + "/out_mono/000006_std.npy"));
+  auto ply = options("mono");
+  ply.ply = true;
+  EXPECT_TRUE(contains(error_of([&] { ply.Check(); }), "--ply needs --mode fused"));
+}
+
+}  // namespace
+}  // namespace fd::eval
