@@ -47,6 +47,7 @@ set(FD_SOURCES
   src/io/pfm.cpp
   src/io/colormap.cpp
   src/io/ply.cpp
+  src/io/point_render.cpp
   src/io/text.cpp
   src/io/video.cpp
   src/data/sample.cpp

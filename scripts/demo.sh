@@ -18,10 +18,10 @@ bin=build/fusiondepth
 if [ $quick -eq 1 ]; then
   data=data/synthetic_quick; indoor=data/indoor_dtu_quick; frames=24; out=runs/demo_quick
   mono_steps=60; mvs_steps=20; pd_steps=20; fusion_steps=8; extra=(--set train.checkpoint_every=30 --set train.val_every=0)
-  fused_eval=(--set eval.frame_stride=4)
+  fused_eval=(--set eval.frame_stride=4); infer_stride=4
 else
   data=data/synthetic; indoor=data/indoor_dtu; frames=200; out=runs/demo
-  mono_steps=1500; mvs_steps=400; pd_steps=200; fusion_steps=300; extra=(); fused_eval=()
+  mono_steps=1500; mvs_steps=400; pd_steps=200; fusion_steps=300; extra=(); fused_eval=(); infer_stride=4
 fi
 mkdir -p "$out"
 
@@ -82,6 +82,12 @@ echo "== evaluation on test sequence 09"
 "$bin" evaluate --pred-dir "$gt" --gt-dir "$data/sequences/09/depth_velo" --label "dense GT vs velodyne GT" \
   --json "$out/velodyne_gt.json" > "$out/velodyne_gt.txt"
 
+echo "== streaming fused inference on test sequence 09 (every ${infer_stride}th frame): depth, previews, preview video, 3D map"
+"$bin" infer "${fusion[@]}" --mode fused --checkpoint "$out/fusion/last.pt" --input "$data/sequences/09" \
+  --out "$out/infer_09" --set "eval.frame_stride=$infer_stride" --ply --voxel-size 0.1 \
+  --preview-video "$out/infer_09/previews.avi" --fps 5 > "$out/infer_09.txt"
+cat "$out/infer_09.txt"
+
 printf '{"mono": %s, "mvs": %s, "fused": %s, "mono_after_fusion": %s, "fused_pd": %s, "mvs_pd": %s, "constant_baseline": %s, "dense_gt_vs_velodyne": %s}\n' \
   "$(cat "$out/mono.json")" "$(cat "$out/mvs.json")" "$(cat "$out/fused.json")" "$(cat "$out/mono_after_fusion.json")" \
   "$(cat "$out/fused_pd.json")" "$(cat "$out/mvs_pd.json")" "$(cat "$out/constant.json")" \
@@ -103,3 +109,5 @@ sed -n '3p;10p' "$out/fused_pd.txt"
 echo
 echo "report: $out/report.json; previews: $out/{mono,mvs,fusion}/eval_*/previews/;"
 echo "sparsification curves (before/after refinement): $out/fusion/eval_fused/sparsification_*.png"
+echo "streaming inference: $out/infer_09/ (NNNNNN.png depth, NNNNNN_std.png, NNNNNN_preview.png, previews.avi,"
+echo "  fused_points.ply and its rendering fused_points_view.png)"

@@ -55,16 +55,21 @@ add_test(NAME cli.product
                  ${CMAKE_CURRENT_BINARY_DIR}/product_work ${PROJECT_SOURCE_DIR})
 # COST: start these first, they are the longest.
 set_tests_properties(cli.bad_input cli.faults cli.product PROPERTIES TIMEOUT 600 COST 1000)
+set_tests_properties(cli.product PROPERTIES FIXTURES_SETUP product_models)
 
-# Packaging: a tiny consumer project finds the package from the install tree and the build tree.
+# Library use: examples/fuse_three_frames finds the package from the install tree and the build
+# tree, and predicts and fuses depth with the models cli.product trained (a ctest fixture).
+set(product_work ${CMAKE_CURRENT_BINARY_DIR}/product_work)
 foreach(route install build)
-  add_test(NAME package.find_package_${route}
+  add_test(NAME package.example_${route}
            COMMAND ${CMAKE_COMMAND} -DROUTE=${route} -DBUILD_DIR=${PROJECT_BINARY_DIR}
-                   -DSOURCE_DIR=${CMAKE_CURRENT_SOURCE_DIR}/consumer
+                   -DSOURCE_DIR=${PROJECT_SOURCE_DIR}/examples/fuse_three_frames -DEXE=fuse_three_frames
+                   "-DRUN_ARGS=${product_work}/mono/config.yaml|${product_work}/mono/last.pt|${product_work}/mvs/last.pt|${product_work}/data/sequences/09"
+                   "-DEXPECT=fused median .*abs_rel mono"
                    -DWORK_DIR=${CMAKE_CURRENT_BINARY_DIR}/package_${route}
                    -DGENERATOR=${CMAKE_GENERATOR}
                    -P ${CMAKE_CURRENT_SOURCE_DIR}/package_test.cmake)
-  set_tests_properties(package.find_package_${route} PROPERTIES TIMEOUT 900)
+  set_tests_properties(package.example_${route} PROPERTIES TIMEOUT 900 FIXTURES_REQUIRED product_models)
 endforeach()
 
 # Data-parallel training: two processes on loopback (c10d / Gloo).

@@ -51,7 +51,7 @@ expect_error "fused evaluation, missing DepthNet checkpoint" "$work/nope_depth.p
 expect_error "train_fusion without stage-1 checkpoint" "fusion.depth_checkpoint" train_fusion --config "$fusion_cfg" \
   --set "data.root=$work/data" --set fusion.depth_checkpoint=
 expect_error "bad view set" "fusion.view_sets\[0\]" train_fusion --config "$fusion_cfg" --set "fusion.view_sets=[[0, 1]]"
-expect_error "infer fused on a non-sequence folder" "image_2" infer --config "$fusion_cfg" --mode fused \
+expect_error "infer fused on a folder without calib" "needs intrinsics" infer --config "$fusion_cfg" --mode fused \
   --input "$work/bad" --out "$work/inf"
 "$bin" evaluate > /dev/null 2>&1
 check "evaluate without arguments fails" test $? -ne 0

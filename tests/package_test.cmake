@@ -1,5 +1,6 @@
-# Builds tests/consumer against the installed package (ROUTE=install) or the build tree
-# (ROUTE=build) with find_package(FusionDepth), then runs it.
+# Builds an example project (SOURCE_DIR, executable EXE) against the installed package
+# (ROUTE=install) or the build tree (ROUTE=build) with find_package(FusionDepth), then runs it with
+# RUN_ARGS (separated by |) and checks its output contains EXPECT.
 file(REMOVE_RECURSE ${WORK_DIR})
 file(MAKE_DIRECTORY ${WORK_DIR})
 function(run)
@@ -18,4 +19,12 @@ endif()
 run(${CMAKE_COMMAND} -S ${SOURCE_DIR} -B ${WORK_DIR}/build -G ${GENERATOR}
     -DCMAKE_BUILD_TYPE=Release ${find_args})
 run(${CMAKE_COMMAND} --build ${WORK_DIR}/build)
-run(${WORK_DIR}/build/consumer)
+string(REPLACE "|" ";" run_args "${RUN_ARGS}")
+execute_process(COMMAND ${WORK_DIR}/build/${EXE} ${run_args} RESULT_VARIABLE rc OUTPUT_VARIABLE out ERROR_VARIABLE err)
+message(STATUS "${out}${err}")
+if(NOT rc EQUAL 0)
+  message(FATAL_ERROR "${EXE} failed (${rc})")
+endif()
+if(NOT out MATCHES "${EXPECT}")
+  message(FATAL_ERROR "${EXE}: output lacks '${EXPECT}'")
+endif()

@@ -3,7 +3,8 @@
 # (make_synthetic --video-fps), two training steps per stage, `export` (TorchScript, and opened by
 # Python's torch.jit.load when Debian's python3-torch is installed), and `infer` on an image
 # folder, a KITTI sequence and the video in mono and fused mode, with previews, a preview video and
-# the voxel-downsampled point cloud. The video's depth must match the sequence's.
+# the voxel-downsampled point cloud. The video's depth must match the sequence's. Its models are
+# the fixture of the package.example_* tests (examples/fuse_three_frames).
 #   product_test.sh FUSIONDEPTH_BINARY WORK_DIR SOURCE_DIR
 set -u
 bin="$1"
@@ -23,7 +24,7 @@ common=(--set "data.root=$work/data" --set data.height=64 --set data.width=128 -
   --set model.pose.source=gt --set model.depth.init_depth=10 > "$work/mono.log" 2>&1
 check "train_mono (2 steps) exits 0" test $? -eq 0
 "$bin" train_mvs --config "$src/configs/synthetic/mvs.yaml" "${common[@]}" --set "train.out_dir=$work/mvs" \
-  --set "model.mvs.num_depths=[16, 8, 4]" > "$work/mvs.log" 2>&1
+  > "$work/mvs.log" 2>&1
 check "train_mvs (2 steps) exits 0" test $? -eq 0
 
 # TorchScript export; the config is found beside the checkpoint.
@@ -49,7 +50,7 @@ fi
 check "export of a missing checkpoint fails naming it" grep -q "nope.pt" "$work/export_err.log"
 
 mono_cfg="$work/mono/config.yaml"
-fused=(--config "$mono_cfg" --set "fusion.mvs_checkpoint=$work/mvs/last.pt" --set "model.mvs.num_depths=[16, 8, 4]"
+fused=(--config "$mono_cfg" --set "fusion.mvs_checkpoint=$work/mvs/last.pt"
        --set "data.frame_ids=[0, -1, 1, -2, 2]" --set fusion.consistency.max_relative_depth_error=0.5
        --set fusion.consistency.max_reprojection_error=4)  # two training steps agree with little
 seq="$work/data/sequences/09"

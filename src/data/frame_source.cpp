@@ -50,7 +50,7 @@ class ImageFolderSource : public FrameSource {
       : images_(list_images(dir)), kind_(std::move(kind)) {
     options_ = o;
     FD_CHECK_FILE(!images_.empty(), "no .png/.jpg images in ", dir.string());
-    description_ = core::str_cat(images_.size(), " images in ", dir.string());
+    description_ = core::str_cat(images_.size(), " image(s) in ", dir.string());
   }
   bool next(Frame& f) override {
     if (next_ >= images_.size()) return false;

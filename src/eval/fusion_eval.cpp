@@ -206,6 +206,7 @@ int64_t infer_fused(const std::string& out_dir, const FusedInferOptions& options
   so.Check();
   FD_CHECK_ARG(!options.eval.data.test_sequences.empty(), "infer: no sequence given (data.test_sequences)");
   geometry::VoxelGrid cloud(options.voxel_size);
+  torch::Tensor first_pose;
   int64_t written = 0;
   for (const auto& seq : options.eval.data.test_sequences) {
     data::FrameSourceOptions fo;
@@ -214,9 +215,11 @@ int64_t infer_fused(const std::string& out_dir, const FusedInferOptions& options
     fo.width = options.eval.data.width;
     fo.intrinsics = options.eval.data.intrinsics;
     auto source = data::open_frame_source(fo);
-    written += infer_stream(*source, (fs::path(out_dir) / seq).string(), so, options.ply ? &cloud : nullptr).frames;
+    const auto r = infer_stream(*source, (fs::path(out_dir) / seq).string(), so, options.ply ? &cloud : nullptr);
+    written += r.frames;
+    if (!first_pose.defined()) first_pose = r.first_pose;
   }
-  if (options.ply) io::write_ply((fs::path(out_dir) / "fused_points.ply").string(), cloud.cloud());
+  if (options.ply) write_point_cloud(out_dir, cloud.cloud(), first_pose);
   return written;
 }
 

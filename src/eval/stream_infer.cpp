@@ -18,6 +18,7 @@
 #include "fusiondepth/io/image.h"
 #include "fusiondepth/io/npy.h"
 #include "fusiondepth/io/ply.h"
+#include "fusiondepth/io/point_render.h"
 #include "fusiondepth/io/text.h"
 #include "fusiondepth/io/video.h"
 #include "fuser.h"
@@ -42,6 +43,15 @@ void StreamInferOptions::Check() const {
   } else {
     FD_CHECK_ARG(!model.depth_checkpoint.empty(), "infer needs a DepthNet checkpoint");
   }
+}
+
+void write_point_cloud(const std::string& out_dir, const io::PointCloud& cloud, const torch::Tensor& first_pose) {
+  io::write_ply((fs::path(out_dir) / "fused_points.ply").string(), cloud);
+  if (cloud.points.size(0) == 0 || !first_pose.defined()) return;
+  io::PointRenderOptions ro;
+  const auto view = io::chase_view(cloud, first_pose.slice(0, 0, 3).select(1, 2), first_pose.slice(0, 0, 3).select(1, 1),
+                                   55.0, ro);
+  io::write_rgb((fs::path(out_dir) / "fused_points_view.png").string(), io::render_points(cloud, view, ro));
 }
 
 void check_stream_source(const data::FrameSource& source, const StreamInferOptions& o) {
@@ -278,6 +288,7 @@ StreamInferResult infer_stream(data::FrameSource& source, const std::string& out
   data::Frame frame;
   while (source.next(frame)) {
     newest = frame.index;
+    if (newest == 0 && frame.pose.defined()) result.first_pose = frame.pose.clone();
     window.push_back(std::move(frame));
     frame = data::Frame();
     while (next_target + hi <= newest) process(next_target++);
@@ -297,10 +308,7 @@ StreamInferResult infer_stream(data::FrameSource& source, const std::string& out
   writer.finish();
   result.frames = writer.frames();
   result.seconds_per_frame = result.frames > 0 ? writer.seconds() / static_cast<double>(result.frames) : 0.0;
-  if (own_cloud) {
-    const auto c = own_cloud->cloud();
-    io::write_ply((fs::path(out_dir) / "fused_points.ply").string(), c);
-  }
+  if (own_cloud) write_point_cloud(out_dir, own_cloud->cloud(), result.first_pose);
   if (cloud != nullptr) {
     result.ply_points = cloud->size();
     result.ply_input_points = cloud->points_added();

@@ -7,6 +7,7 @@
 #include <filesystem>
 #include <fstream>
 #include <string>
+#include <unistd.h>
 #include <vector>
 
 #include "fusiondepth/data/frame_source.h"
@@ -17,6 +18,7 @@
 #include "fusiondepth/geometry/voxel_grid.h"
 #include "fusiondepth/io/image.h"
 #include "fusiondepth/io/ply.h"
+#include "fusiondepth/io/point_render.h"
 #include "fusiondepth/io/video.h"
 #include "fusiondepth/nets/cas_mvsnet.h"
 #include "fusiondepth/nets/depth_net.h"
@@ -56,6 +58,59 @@ TEST(VoxelGrid, AveragesPointsAndColoursPerVoxel) {
   EXPECT_EQ(grid.size(), 3);
   EXPECT_NEAR(grid.cloud().points[1][0].item<float>(), 1.2f, 1e-6);
   EXPECT_TRUE(contains(error_of([] { geometry::VoxelGrid g(0.0); }), "voxel size"));
+}
+
+TEST(PointRender, ProjectsWithTheZBufferAndFramesTheCloud) {
+  io::PointCloud cloud;
+  // A red point 10 m ahead on the axis, a green one right behind it (hidden), a blue one 1 m
+  // right of the axis at 5 m.
+  cloud.points = torch::tensor({0.0f, 0.0f, 10.0f, 0.0f, 0.0f, 12.0f, 1.0f, 0.0f, 5.0f}).reshape({3, 3});
+  cloud.colors = torch::tensor({255, 0, 0, 0, 255, 0, 0, 0, 255}, torch::kUInt8).reshape({3, 3});
+  io::PointRenderOptions o;
+  o.width = 100;
+  o.height = 50;
+  o.fov_x_deg = 90.0;  // f = 50 px
+  o.splat = 1;
+  const auto image = io::render_points(cloud, torch::eye(4, torch::kFloat64), o);
+  ASSERT_EQ(image.sizes(), (std::vector<int64_t>{3, 50, 100}));
+  // Centre pixel (49.5, 24.5) rounds to (50, 25) (lround of .5 goes away from zero): red wins.
+  EXPECT_FLOAT_EQ(image[0][25][50].item<float>(), 1.0f);
+  EXPECT_FLOAT_EQ(image[1][25][50].item<float>(), 0.0f);
+  // Blue at u = 50 * 1/5 + 49.5 = 59.5 -> 60.
+  EXPECT_FLOAT_EQ(image[2][25][60].item<float>(), 1.0f);
+  EXPECT_FLOAT_EQ(image[0][25][60].item<float>(), 0.0f);
+  // Everything else is background.
+  EXPECT_NEAR(image.sum().item<double>(), 3.0 * 100 * 50 - 4.0, 1e-3);
+
+  // The chase view sees a ground grid ahead of a forward-looking camera entirely.
+  auto xs = torch::linspace(-10, 10, 21), zs = torch::linspace(5, 40, 36);
+  auto grid = torch::stack(torch::meshgrid({xs, zs}, "ij"), -1).reshape({-1, 2});
+  io::PointCloud ground;
+  ground.points = torch::stack({grid.select(1, 0), torch::full({grid.size(0)}, 1.5), grid.select(1, 1)}, 1);
+  io::PointRenderOptions vo;
+  vo.width = 200;
+  vo.height = 120;
+  vo.splat = 1;
+  const auto view = io::chase_view(ground, torch::tensor({0.0, 0.0, 1.0}), torch::tensor({0.0, 1.0, 0.0}), 35.0, vo);
+  const auto shot = io::render_points(ground, view, vo);
+  // Every point is in front of the view and inside the frame (the grid is uniform, so its
+  // 5th-95th percentile box is nearly all of it: allow the last 5 %).
+  const auto inv = torch::inverse(view);
+  const auto cam = (torch::matmul(inv.slice(0, 0, 3).slice(1, 0, 3), ground.points.to(torch::kFloat64).t()) +
+                    inv.slice(0, 0, 3).slice(1, 3, 4));
+  const double f = 0.5 * vo.width / std::tan(0.5 * vo.fov_x_deg * M_PI / 180.0);
+  const auto z = cam[2];
+  EXPECT_GT(z.min().item<double>(), 0.0);
+  const auto u = f * cam[0] / z + 0.5 * vo.width - 0.5, v = f * cam[1] / z + 0.5 * vo.height - 0.5;
+  const auto inside = (u >= 0) & (u <= vo.width - 1.0) & (v >= 0) & (v <= vo.height - 1.0);
+  EXPECT_GT(inside.to(torch::kFloat64).mean().item<double>(), 0.9);
+  // ... and it is not a speck: the points span a good part of the width.
+  EXPECT_GT((u.max() - u.min()).item<double>(), 0.4 * vo.width);
+  // Looking down at the ground: near rows low in the image, far rows high.
+  EXPECT_GT(v.index({ground.points.select(1, 2) < 6}).mean().item<double>(),
+            v.index({ground.points.select(1, 2) > 39}).mean().item<double>());
+  // Most points get their own pixel (far rows merge under perspective).
+  EXPECT_GT((shot[0] < 0.99).sum().item<int64_t>(), ground.points.size(0) / 2);
 }
 
 TEST(Video, WritesAndReadsBackMotionJpegFrames) {
@@ -98,7 +153,8 @@ TEST(Video, WritesAndReadsBackMotionJpegFrames) {
 // A tiny synthetic sequence, its frames encoded as a video, and random-weight checkpoints.
 struct StreamFixture : ::testing::Test {
   static void SetUpTestSuite() {
-    dir = new std::string(temp_dir("_stream_fixture"));
+    // Per process: ctest runs the fixture's tests in parallel processes.
+    dir = new std::string(temp_dir("_stream_fixture_" + std::to_string(::getpid())));
     data::SyntheticOptions so;
     so.sequences = {"09"};
     so.frames = 7;
@@ -268,6 +324,7 @@ TEST_F(StreamFixture, FusedInferenceOnAVideoMatchesTheImageFolder) {
   const auto cloud = io::read_ply(out_video + "/fused_points.ply");
   EXPECT_EQ(cloud.points.size(0), b.ply_points);
   EXPECT_GT(b.ply_points, 0);
+  EXPECT_TRUE(fs::exists(out_video + "/fused_points_view.png"));
   EXPECT_LE(b.ply_points, b.ply_input_points);
   std::ifstream csv(out_video + "/frames.csv");
   std::string line;

@@ -10,6 +10,7 @@
 //                                 the inverse-depth std sigma_z; absent without uncertainty head)
 //   NAME_preview.png              input | depth | relative uncertainty (colour maps), side by side
 //   frames.csv                    index, name, fused (0/1), refined fraction, scale, seconds
+//   fused_points.ply, fused_points_view.png   (fused --ply) the map and a rendered view of it
 // and optionally the previews as a video, and (fused) the refined points of all frames as one
 // coloured PLY point cloud, averaged on a voxel grid.
 #pragma once
@@ -19,6 +20,7 @@
 
 #include "fusiondepth/data/frame_source.h"
 #include "fusiondepth/eval/fusion_eval.h"
+#include "fusiondepth/io/ply.h"
 
 namespace fd::geometry {
 class VoxelGrid;
@@ -49,7 +51,12 @@ struct StreamInferResult {
   int64_t ply_input_points = 0;  // refined points that went into the voxel grid
   double seconds_per_frame = 0;  // compute per written frame (networks + fusion + writing)
   double latency_frames = 0;     // frames read ahead before a frame's output is written (window)
+  torch::Tensor first_pose;      // [4,4] world_from_cam of the first frame (undefined without poses)
 };
+
+// Writes out_dir/fused_points.ply and, when it has points, out_dir/fused_points_view.png: the
+// cloud rendered from behind and above the camera of `first_pose` (io/point_render.h).
+void write_point_cloud(const std::string& out_dir, const io::PointCloud& cloud, const torch::Tensor& first_pose);
 
 // Throws when the source cannot feed the mode: fused needs intrinsics and poses.
 void check_stream_source(const data::FrameSource& source, const StreamInferOptions& options);

@@ -1,5 +1,0 @@
-cmake_minimum_required(VERSION 3.18)
-project(fusiondepth_consumer LANGUAGES CXX)
-find_package(FusionDepth REQUIRED)
-add_executable(consumer main.cpp)
-target_link_libraries(consumer PRIVATE fusiondepth::fusiondepth)
