@@ -7,21 +7,6 @@ bin="$1"
 work="$2"
 src="$3"
 source "$(dirname "$0")/lib.sh" "$work"
-cases=0
-expect_error() {  # expect_error NAME PATTERN ARGS...
-  local name="$1" pattern="$2"; shift 2
-  cases=$((cases + 1))
-  "$bin" "$@" > "$work/err.out" 2> "$work/err.txt"
-  local rc=$?
-  if [ $rc -eq 1 ] && [ "$(grep -c -i error "$work/err.txt")" -eq 1 ] &&
-     grep "^fusiondepth: error: " "$work/err.txt" | grep -q -- "$pattern"; then
-    echo "ok: $name: $(grep "^fusiondepth: error: " "$work/err.txt")"
-  else
-    echo "FAILED: $name: exit $rc, expected 1 and one line matching '$pattern', got:"
-    head -5 "$work/err.txt"
-    fail=1
-  fi
-}
 
 "$bin" make_synthetic --out "$work/good" --sequences 00,09 --frames 6 --height 64 --width 192 --seed 5 \
   > /dev/null 2>&1

@@ -30,14 +30,6 @@ check "dense GT agrees with the projected scan (abs_rel < 0.05)" \
   awk -v v="$(sed -E 's/.*"abs_rel":([^,]*),.*/\1/' "$work/velo.json")" 'BEGIN { exit !(v + 0 < 0.05) }'
 
 # Bad input: exit code 1 and one line naming the problem.
-expect_error() {  # expect_error NAME PATTERN ARGS...
-  local name="$1" pattern="$2"; shift 2
-  "$bin" "$@" > "$work/err.out" 2> "$work/err.txt"
-  local rc=$?
-  check "$name: exit 1" test $rc -eq 1
-  check "$name: one line" test "$(wc -l < "$work/err.txt")" -eq 1
-  check "$name: names '$pattern'" grep -q -- "$pattern" "$work/err.txt"
-}
 expect_error "missing pred dir" "$work/nope" evaluate --pred-dir "$work/nope" --gt-dir "$gt"
 expect_error "bad preset" "preset" make_synthetic --out "$work/x" --preset moon
 expect_error "bad sequence id" "sequence" make_synthetic --out "$work/x" --sequences 7

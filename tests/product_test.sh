@@ -46,8 +46,8 @@ PY
 else
   echo "skip: Python's torch.jit.load (python3-torch is not installed)"
 fi
-"$bin" export --checkpoint "$work/nope.pt" --out "$work/x.pt" > /dev/null 2> "$work/export_err.log"
-check "export of a missing checkpoint fails naming it" grep -q "nope.pt" "$work/export_err.log"
+expect_error "export of a missing checkpoint" "checkpoint not found: $work/nope.pt" export --checkpoint "$work/nope.pt" \
+  --out "$work/x.pt"
 
 mono_cfg="$work/mono/config.yaml"
 fused=(--config "$mono_cfg" --set "fusion.mvs_checkpoint=$work/mvs/last.pt"
@@ -84,9 +84,25 @@ check "video vs sequence evaluates" test $? -eq 0
 check "video depth matches the sequence's (abs_rel < 0.05)" \
   awk -v v="$(grep -o '"abs_rel":[0-9.e-]*' "$work/video_vs_seq.json" | cut -d: -f2)" 'BEGIN { exit !(v < 0.05) }'
 
-"$bin" infer "${fused[@]}" --mode fused --input "$seq/image_2.avi" --out "$work/infer_bad" \
-  > /dev/null 2> "$work/infer_bad.log"
-check "fused on a video without calib/poses fails with one line" \
-  test "$(grep -c . "$work/infer_bad.log")" -eq 1 -a "$(grep -c "needs intrinsics" "$work/infer_bad.log")" -eq 1
+# Bad input to the product commands: exit 1, one line naming the file or option.
+expect_error "fused on a video without calib" "needs intrinsics" infer "${fused[@]}" --mode fused \
+  --input "$seq/image_2.avi" --out "$work/infer_bad"
+expect_error "fused on a video without poses" "needs camera poses" infer "${fused[@]}" --mode fused \
+  --input "$seq/image_2.avi" --calib "$seq/calib.txt" --out "$work/infer_bad"
+head -n 3 "$work/data/poses/09.txt" > "$work/short_poses.txt"
+expect_error "poses shorter than the video" "short_poses.txt: 3 poses, but the input has frame 3" infer "${fused[@]}" \
+  --mode fused --input "$seq/image_2.avi" --calib "$seq/calib.txt" --poses "$work/short_poses.txt" --out "$work/infer_bad"
+printf 'not a video' > "$work/fake.avi"
+expect_error "a text file named .avi" "cannot open the video $work/fake.avi" infer --config "$mono_cfg" \
+  --input "$work/fake.avi" --out "$work/infer_bad"
+expect_error "an input that is neither folder nor video" "not a video" infer --config "$mono_cfg" \
+  --input "$work/short_poses.txt" --out "$work/infer_bad"
+expect_error "--ply in mono mode" "needs --mode fused" infer --config "$mono_cfg" --input "$seq" --out "$work/infer_bad" --ply
+expect_error "voxel size 0" "voxel size must be positive" infer "${fused[@]}" --mode fused --input "$seq" \
+  --out "$work/infer_bad" --ply --voxel-size 0
+expect_error "export with the wrong architecture" "$work/mono/last.pt" export --checkpoint "$work/mono/last.pt" \
+  --out "$work/x.pt" --set model.depth.num_layers=34
+expect_error "export without a config beside the checkpoint" "config not found" export --checkpoint "$work/mvs/last.pt" \
+  --config "$work/none.yaml" --out "$work/x.pt"
 
 exit $fail
