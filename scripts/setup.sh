@@ -15,6 +15,8 @@ PACKAGES=(
   libopencv-dev libeigen3-dev libyaml-cpp-dev libcli11-dev
   libgtest-dev libgmock-dev libbenchmark-dev
   clang libclang-rt-14-dev   # scripts/fuzz.sh: libFuzzer, ASan, UBSan
+  python3-torch         # torchrun launches (dist test), torch.jit.load of exports (product test)
+  openmpi-bin           # mpirun launches (dist test)
 )
 
 missing=()

@@ -6,7 +6,8 @@
 #  - rank 0 killed in the middle of a checkpoint write: rank 1 exits with an error instead of
 #    hanging, and both resume to exactly the uninterrupted run's parameters;
 #  - a rank that fails: the other exits with a distributed error within seconds;
-#  - the program itself: scripts/ddp_example.sh --quick (two-rank train_mono, rank 0 writes).
+#  - the program itself: scripts/ddp_example.sh --quick (two-rank train_mono, rank 0 writes),
+#    launched by hand, by torchrun and by mpirun (scripts/setup.sh installs both).
 #   dist_test.sh DIST_WORKER FUSIONDEPTH WORK_DIR SOURCE_DIR
 set -u
 worker="$1"
@@ -96,5 +97,15 @@ FUSIONDEPTH_BIN="$bin" bash "$src/scripts/ddp_example.sh" --quick --out "$work/d
 check "scripts/ddp_example.sh --quick exits 0" test $? -eq 0 || tail -5 "$work/ddp.log"
 check "two-rank train_mono: log.csv by rank 0" test "$(wc -l < "$work/ddp/run/log.csv")" -eq 5
 check "two-rank train_mono: checkpoint" test -f "$work/ddp/run/last.pt"
+# The same run launched by torchrun and by mpirun: the same ranks, so the same losses, exactly.
+losses() { cut -d, -f1-5 "$1"; }
+for launch in torchrun mpirun; do
+  FUSIONDEPTH_BIN="$bin" bash "$src/scripts/ddp_example.sh" --quick --launch $launch --out "$work/ddp_$launch" \
+    > "$work/ddp_$launch.log" 2>&1
+  check "$launch: two-rank train_mono exits 0" test $? -eq 0 || tail -5 "$work/ddp_$launch.log"
+  check "$launch: rank 0 of 2 and rank 1 of 2 ran" grep -q "rank 1 of 2" "$work/ddp_$launch.log"
+  check "$launch: the losses of the hand launch, exactly" \
+    test "$(losses "$work/ddp_$launch/run/log.csv")" = "$(losses "$work/ddp/run/log.csv")"
+done
 
 exit $fail

@@ -208,9 +208,10 @@ StreamInferResult infer_stream(data::FrameSource& source, const std::string& out
   int64_t newest = -1;
   auto frame_at = [&](int64_t index) -> const data::Frame& { return window.at(static_cast<size_t>(index - window.front().index)); };
 
-  // Frames waiting for a scale (fused with alignment, before the first fused frame).
+  // Frames waiting for a scale: with alignment, the first frames (no full window) until a fused
+  // frame with inlier observations gives one. At most -lo of them; they hold their own frame.
   struct Pending {
-    int64_t index;
+    data::Frame frame;
     Output out;
     double seconds;
   };
@@ -239,8 +240,26 @@ StreamInferResult infer_stream(data::FrameSource& source, const std::string& out
     return out;
   };
   auto flush_pending = [&](double scale) {
-    for (auto& p : pending) writer.write(frame_at(p.index), scaled(p.out, scale), source.K(), p.seconds);
+    for (auto& p : pending) writer.write(p.frame, scaled(p.out, scale), source.K(), p.seconds);
     pending.clear();
+  };
+
+  // With alignment, a frame without inlier observations of its own (an edge frame, or a fused frame
+  // whose check kept nothing: its depth is then the unaligned prior) takes the scale of the nearest
+  // frame that had some: the last one, or the next one (it waits; outputs stay in order).
+  constexpr size_t kMaxPending = 64;
+  auto write_or_defer = [&](const data::Frame& f, const Output& out, double seconds) {
+    if (last_scale) {
+      writer.write(f, scaled(out, *last_scale), source.K(), seconds);
+      return;
+    }
+    pending.push_back({f, out, seconds});
+    if (pending.size() >= kMaxPending) {
+      std::fprintf(stderr, "infer: no inlier observation to align the scale in the first %zu frames; writing them "
+                   "at the DepthNet's own scale\n", pending.size());
+      last_scale = 1.0;
+      flush_pending(1.0);
+    }
   };
 
   auto process = [&](int64_t t) {
@@ -267,20 +286,18 @@ StreamInferResult infer_stream(data::FrameSource& source, const std::string& out
       out.scale = pass.fused.scale[0].item<double>();
       out.fused = true;
       ++result.fused_frames;
-      const double seconds = detail::seconds_since(t0);
-      if (align) {
-        last_scale = out.scale;
-        flush_pending(out.scale);
-      }
-      writer.write(frame_at(t), out, source.K(), seconds);
     } else {
       out = mono_output(frame_at(t));
-      const double seconds = detail::seconds_since(t0);
-      if (align && !last_scale) {
-        pending.push_back({t, out, seconds});
-      } else {
-        writer.write(frame_at(t), align ? scaled(out, *last_scale) : out, source.K(), seconds);
-      }
+    }
+    const double seconds = detail::seconds_since(t0);
+    if (!align) {
+      writer.write(frame_at(t), out, source.K(), seconds);
+    } else if (out.refined.defined() && out.refined.any().item<bool>()) {
+      last_scale = out.scale;
+      flush_pending(out.scale);
+      writer.write(frame_at(t), out, source.K(), seconds);
+    } else {
+      write_or_defer(frame_at(t), out, seconds);
     }
   };
 
@@ -292,16 +309,14 @@ StreamInferResult infer_stream(data::FrameSource& source, const std::string& out
     window.push_back(std::move(frame));
     frame = data::Frame();
     while (next_target + hi <= newest) process(next_target++);
-    const int64_t keep_from = std::min<int64_t>(next_target + lo, pending.empty() ? next_target + lo
-                                                                                  : pending.front().index);
-    while (!window.empty() && window.front().index < keep_from) window.pop_front();
+    while (!window.empty() && window.front().index < next_target + lo) window.pop_front();
     progress.step();
   }
   FD_CHECK_FILE(newest >= 0, "no frame in ", source.description());
   while (next_target <= newest) process(next_target++);
   if (!pending.empty()) {
-    std::fprintf(stderr, "infer: no frame had its full window of neighbours; %zu frame(s) written with the "
-                 "DepthNet's depth at its own scale\n", pending.size());
+    std::fprintf(stderr, "infer: no frame had inlier observations to align the scale; %zu frame(s) written "
+                 "at the DepthNet's own scale\n", pending.size());
     flush_pending(1.0);
   }
   progress.finish();

@@ -116,7 +116,6 @@ std::vector<int> block_counts(int num_layers) {
   return {3, 4, 6, 3};  // 34 and 50
 }
 
-std::string first_line(const std::string& text) { return text.substr(0, text.find('\n')); }
 
 // ---------------------------------------------------------------------------------------------
 // A small unpickler for state_dict files. LibTorch 1.13's torch::pickle_load turns every
@@ -584,13 +583,13 @@ std::map<std::string, torch::Tensor> read_state_dict(const std::string& path) {
   } catch (const core::FileError&) {
     throw;
   } catch (const std::exception& e) {
-    error = first_line(e.what());
+    error = core::first_line(e.what());
   }
   // torch::pickle_load failed: Python's OrderedDict state_dicts land here.
   try {
     return read_pickled_dict(bytes);
   } catch (const std::exception& e) {
-    const std::string reason = first_line(e.what());
+    const std::string reason = core::first_line(e.what());
     FD_CHECK_FILE(false, path,
                   ": cannot read a state_dict (expected a zip file written by Python's "
                   "torch.save(model.state_dict(), path), PyTorch >= 1.6, or by "

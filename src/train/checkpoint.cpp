@@ -80,10 +80,8 @@ TrainState load_checkpoint(const std::string& path, const NamedModules& modules,
     try {
       module->load(sub);
     } catch (const std::exception& e) {
-      std::string what = e.what();
-      what = what.substr(0, what.find('\n'));
       FD_CHECK_FILE(false, "checkpoint ", path, " does not match the '", name,
-                    "' network (another architecture or options?): ", what);
+                    "' network (another architecture or options?): ", core::first_line(e.what()));
     }
   }
   TrainState state;

@@ -6,6 +6,7 @@
 #include <torch/csrc/distributed/c10d/TCPStore.hpp>
 
 #include <cerrno>
+#include <cstdio>
 #include <cstdlib>
 #include <map>
 #include <string>
@@ -29,7 +30,6 @@ int env_int(const char* name, int fallback, bool* present = nullptr) {
   return static_cast<int>(v);
 }
 
-std::string first_line(const std::string& s) { return s.substr(0, s.find('\n')); }
 
 }  // namespace
 
@@ -88,8 +88,11 @@ Distributed::Distributed(const DistributedOptions& options) : options_(options) 
   } catch (const std::exception& e) {
     FD_CHECK(false, "rank ", options.rank, " of ", options.world_size, ": cannot join the process group at ",
              options.master_addr, ":", options.master_port, " within ", options.timeout.count(),
-             " s: ", first_line(e.what()));
+             " s: ", core::first_line(e.what()));
   }
+  // One line per rank, so a launcher's output shows who joined.
+  std::fprintf(stderr, "distributed: rank %d of %d (local rank %d), Gloo, rendezvous %s:%d\n", options.rank,
+               options.world_size, options.local_rank, options.master_addr.c_str(), options.master_port);
 }
 
 Distributed::~Distributed() = default;
@@ -102,7 +105,7 @@ void collective(const DistributedOptions& o, const char* what, F&& fn) {
     fn();
   } catch (const std::exception& e) {
     FD_CHECK(false, "rank ", o.rank, " of ", o.world_size, ": distributed ", what,
-             " failed (did another rank fail or stop?): ", first_line(e.what()));
+             " failed (did another rank fail or stop?): ", core::first_line(e.what()));
   }
 }
 

@@ -37,6 +37,10 @@ torch::Device resolve_device(const std::string& device) {
 
 namespace {
 
+// The augmentation stream of `rank` > 0 when a run starts (or resumes from a checkpoint without
+// per-rank states): rank 0's state mixed with the rank (a golden-ratio multiple, so streams differ).
+uint64_t rank_stream(uint64_t rank0_state, int rank) { return rank0_state ^ (0x9e3779b97f4a7c15ULL * rank); }
+
 // log.csv with a header; on resume, rows after the checkpoint's step are dropped.
 class CsvLog {
  public:
@@ -187,13 +191,13 @@ TrainResult run_training(TrainLoop& loop) {
     }
   }
   // Each rank augments with its own stream (rank 0's is the single-process one).
-  if (loop.rng && dist.rank() > 0) loop.rng->set_state(state.augment_rng ^ (0x9e3779b97f4a7c15ULL * dist.rank()));
+  if (loop.rng && dist.rank() > 0) loop.rng->set_state(rank_stream(state.augment_rng, dist.rank()));
   if (resuming) {
     state = load_checkpoint(last, loop.modules, &optimizer);
     if (loop.rng) {
       const bool per_rank = state.augment_rng_ranks.size() == static_cast<size_t>(dist.world_size());
       loop.rng->set_state(per_rank ? state.augment_rng_ranks[static_cast<size_t>(dist.rank())]
-                                   : state.augment_rng ^ (0x9e3779b97f4a7c15ULL * dist.rank()));
+                                   : rank_stream(state.augment_rng, dist.rank()));
     }
     if (main_rank) {
       std::fprintf(stderr, "%s: resumed from %s at step %lld\n", loop.name.c_str(), last.c_str(),

@@ -335,6 +335,69 @@ TEST_F(StreamFixture, FusedInferenceOnAVideoMatchesTheImageFolder) {
   EXPECT_EQ(rows, 7);
 }
 
+// One row of frames.csv: index, name, fused, refined_fraction, scale, seconds.
+struct CsvRow {
+  int index = 0;
+  int fused = 0;
+  double refined = 0, scale = 0;
+};
+
+std::vector<CsvRow> read_frames_csv(const std::string& path) {
+  std::ifstream in(path);
+  std::string line;
+  std::getline(in, line);
+  std::vector<CsvRow> rows;
+  while (std::getline(in, line)) {
+    std::vector<std::string> cells;
+    size_t start = 0;
+    for (size_t end; (end = line.find(',', start)) != std::string::npos; start = end + 1) {
+      cells.push_back(line.substr(start, end - start));
+    }
+    cells.push_back(line.substr(start));
+    EXPECT_EQ(cells.size(), 6u) << line;
+    if (cells.size() != 6) continue;
+    rows.push_back({std::stoi(cells[0]), std::stoi(cells[2]), std::stod(cells[3]), std::stod(cells[4])});
+  }
+  return rows;
+}
+
+TEST_F(StreamFixture, ScaleAlignedFramesWithoutInliersTakeTheNearestScaleInOrder) {
+  auto o = options("fused");
+  o.model.pose_source = "posenet";  // fusion.align_scale: auto -> aligned
+  ASSERT_TRUE(o.model.align_scale());
+  auto seq = data::open_frame_source(source(*dir + "/data/sequences/09"));
+  const auto r = infer_stream(*seq, *dir + "/out_aligned", o);
+  EXPECT_EQ(r.frames, 7);
+  const auto rows = read_frames_csv(*dir + "/out_aligned/frames.csv");
+  ASSERT_EQ(rows.size(), 7u);
+  for (int i = 0; i < 7; ++i) EXPECT_EQ(rows[static_cast<size_t>(i)].index, i) << "rows in frame order";
+  // Fused frames with inliers carry their own scale; every other frame the nearest earlier one's,
+  // or for the first frames the first such frame's.
+  int first = -1;
+  for (int i = 0; i < 7; ++i) {
+    if (rows[static_cast<size_t>(i)].fused && rows[static_cast<size_t>(i)].refined > 0) {
+      first = i;
+      break;
+    }
+  }
+  ASSERT_GE(first, 2) << "no fused frame with inliers";
+  EXPECT_NE(rows[static_cast<size_t>(first)].scale, 1.0);
+  double current = rows[static_cast<size_t>(first)].scale;
+  for (int i = 0; i < 7; ++i) {
+    const auto& row = rows[static_cast<size_t>(i)];
+    if (row.fused && row.refined > 0) current = row.scale;
+    EXPECT_NEAR(row.scale, current, 1e-6 * std::abs(current)) << "frame " << i;
+  }
+  // The edge frames' depth is the DepthNet's times that scale (same network, same image).
+  auto mono = options("mono");
+  auto plain = data::open_frame_source(source(*dir + "/data/sequences/09"));
+  infer_stream(*plain, *dir + "/out_unaligned", mono);
+  const auto a = io::read_depth_png(*dir + "/out_aligned/000000.png");
+  const auto b = io::read_depth_png(*dir + "/out_unaligned/000000.png");
+  const auto valid = (a > 0) & (b > 0) & (a < 250) & (b < 250);
+  EXPECT_NEAR(torch::median((a / b).index({valid})).item<double>(), rows[0].scale, 0.01 * rows[0].scale);
+}
+
 TEST_F(StreamFixture, FusedModeNeedsPosesAndMonoModeRunsWithoutThem) {
   auto plain = data::open_frame_source(source(*dir + "/data/sequences/09/image_2"));
   const auto msg = error_of([&] { infer_stream(*plain, *dir + "/out_plain", options("fused")); });

@@ -11,6 +11,7 @@
 #include <stdexcept>
 #include <string>
 
+#include "fusiondepth/core/check.h"
 #include "fusiondepth/core/runtime.h"
 #include "fusiondepth/core/signals.h"
 #include "fusiondepth/train/distributed.h"
@@ -157,7 +158,7 @@ int main(int argc, char** argv) {
     return 128 + e.signal();
   } catch (const std::exception& e) {
     std::string msg = e.what();
-    std::fprintf(stderr, "dist_worker: error: %s\n", msg.substr(0, msg.find('\n')).c_str());
+    std::fprintf(stderr, "dist_worker: error: %s\n", fd::core::first_line(msg).c_str());
     return 1;
   }
 }

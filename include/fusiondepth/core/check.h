@@ -22,6 +22,10 @@ std::string str_cat(Args&&... args) {
 // max_length characters are cut with "...".
 std::string printable(const std::string& text, size_t max_length = 60);
 
+// The first line of a message (LibTorch's and yaml-cpp's errors append backtraces and context on
+// further lines): what goes into our one-line errors.
+inline std::string first_line(const std::string& text) { return text.substr(0, text.find('\n')); }
+
 // A file that is missing, unreadable or malformed. The message names the path (and line).
 class FileError : public std::runtime_error {
  public:

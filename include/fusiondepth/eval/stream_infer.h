@@ -62,8 +62,10 @@ void write_point_cloud(const std::string& out_dir, const io::PointCloud& cloud, 
 void check_stream_source(const data::FrameSource& source, const StreamInferOptions& options);
 
 // Frames without their full window of neighbours (the first and last few of a sequence in fused
-// mode) get the DepthNet's depth, scaled like the nearest fused frame when the fusion aligns
-// scale; frames.csv marks them fused = 0. With `cloud` given, fused points go into it (and no PLY
+// mode) get the DepthNet's depth; frames.csv marks them fused = 0. When the fusion aligns scale
+// (PoseNet depth), a frame without inlier observations of its own takes the scale of the nearest
+// frame that had some (the previous one, or the next one: it waits, at most 64 frames, so outputs
+// stay in order). With `cloud` given, fused points go into it (and no PLY
 // is written here): several inputs into one map.
 StreamInferResult infer_stream(data::FrameSource& source, const std::string& out_dir,
                                const StreamInferOptions& options, geometry::VoxelGrid* cloud = nullptr);
