@@ -21,6 +21,7 @@
 #include <cmath>
 #include <cstdio>
 #include <exception>
+#include <stdexcept>
 #include <filesystem>
 #include <vector>
 
@@ -65,9 +66,10 @@ int main(int argc, char** argv) {
 
     torch::NoGradGuard no_grad;
     // Monocular depth [1,1,H,W] (metres) and the inverse-depth standard deviation (1/m).
-    const auto out = depth_net->forward(batch.image(0));
-    const auto mono = fd::nets::disp_to_depth(out.disp[0], config.model.depth.min_depth, config.model.depth.max_depth);
-    const auto mono_inv_std = torch::exp(0.5 * out.log_var.at(0));
+    const auto estimate = fd::nets::depth_estimate(depth_net->forward(batch.image(0)), config.model.depth);
+    const auto& mono = estimate.depth;
+    const auto& mono_inv_std = estimate.inv_depth_std;
+    if (!mono_inv_std.defined()) throw std::runtime_error("the DepthNet has no uncertainty head (model.depth.uncertainty)");
 
     // MVSNet with each frame as reference, the consistency check, and one filter update.
     fd::fusion::FusionOptions fo = config.fusion;

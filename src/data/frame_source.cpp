@@ -71,13 +71,6 @@ class ImageFolderSource : public FrameSource {
   }
   int64_t size_hint() const override { return static_cast<int64_t>(images_.size()); }
   std::string kind() const override { return kind_; }
-  void load_poses_checked(const std::string& path, const Calibration* calib) {
-    auto world_from_cam0 = read_poses(path);
-    FD_CHECK_FILE(world_from_cam0.size(0) >= static_cast<int64_t>(images_.size()), path, ": ",
-                  world_from_cam0.size(0), " poses for ", images_.size(), " images (one pose per frame)");
-    poses_ = calib != nullptr ? torch::matmul(world_from_cam0, calib->cam0_from_cam(2)) : world_from_cam0;
-  }
-  void set_calib(const Calibration& c) { calib_K_ = c.K(2).to(torch::kFloat32); }
 
  private:
   std::vector<fs::path> images_;
@@ -111,8 +104,6 @@ class VideoSource : public FrameSource {
   }
   int64_t size_hint() const override { return reader_.frame_count() > 0 ? reader_.frame_count() : -1; }
   std::string kind() const override { return "video"; }
-  void set_poses(const torch::Tensor& p) { poses_ = p; }
-  void set_calib(const Calibration& c) { calib_K_ = c.K(2).to(torch::kFloat32); }
 
  private:
   io::VideoReader reader_;
@@ -130,40 +121,43 @@ std::unique_ptr<FrameSource> open_frame_source(const FrameSourceOptions& o) {
   if (!o.calib.empty()) FD_CHECK_FILE(fs::is_regular_file(o.calib), "calib file not found: ", o.calib);
   if (!o.poses.empty()) FD_CHECK_FILE(fs::is_regular_file(o.poses), "poses file not found: ", o.poses);
 
-  std::unique_ptr<Calibration> calib;
   FrameSourceOptions opts = o;
   const fs::path input = fs::absolute(o.input).lexically_normal();
   const fs::path dir = input.filename().empty() ? input.parent_path() : input;
 
+  std::unique_ptr<FrameSource> source;
   if (fs::is_regular_file(input)) {
     FD_CHECK_FILE(io::is_video_path(input.string()), o.input,
                   ": not a video (by extension: .avi .mp4 .mkv .mov .webm .mpg .mpeg .m4v) nor a folder");
-    auto source = std::make_unique<VideoSource>(opts);
-    if (!o.calib.empty()) {
-      calib = std::make_unique<Calibration>(read_calibration(o.calib));
-      source->set_calib(*calib);
+    source = std::make_unique<VideoSource>(opts);
+  } else {
+    FD_CHECK_FILE(fs::is_directory(dir), o.input, " is neither a folder nor a video file");
+    const bool sequence = fs::is_directory(dir / "image_2");
+    if (sequence) {
+      if (opts.calib.empty() && fs::is_regular_file(dir / "calib.txt")) opts.calib = (dir / "calib.txt").string();
+      const auto poses = dir.parent_path().parent_path() / "poses" / (dir.filename().string() + ".txt");
+      if (opts.poses.empty() && fs::is_regular_file(poses)) opts.poses = poses.string();
     }
-    if (!o.poses.empty()) {
-      auto world_from_cam0 = read_poses(o.poses);
-      source->set_poses(calib ? torch::matmul(world_from_cam0, calib->cam0_from_cam(2)) : world_from_cam0);
-    }
-    return source;
+    source = std::make_unique<ImageFolderSource>(opts, sequence ? dir / "image_2" : dir,
+                                                 sequence ? "sequence" : "images");
   }
 
-  FD_CHECK_FILE(fs::is_directory(dir), o.input, " is neither a folder nor a video file");
-  const bool sequence = fs::is_directory(dir / "image_2");
-  if (sequence) {
-    if (opts.calib.empty() && fs::is_regular_file(dir / "calib.txt")) opts.calib = (dir / "calib.txt").string();
-    const auto poses = dir.parent_path().parent_path() / "poses" / (dir.filename().string() + ".txt");
-    if (opts.poses.empty() && fs::is_regular_file(poses)) opts.poses = poses.string();
-  }
-  auto source = std::make_unique<ImageFolderSource>(opts, sequence ? dir / "image_2" : dir,
-                                                    sequence ? "sequence" : "images");
+  // Calibration (K of camera 2 at the native size) and poses, moved from cam0 to camera 2 with
+  // the calib's baseline (without a calib the poses are taken as the camera's own).
+  std::unique_ptr<Calibration> calib;
   if (!opts.calib.empty()) {
     calib = std::make_unique<Calibration>(read_calibration(opts.calib));
-    source->set_calib(*calib);
+    source->calib_K_ = calib->K(2).to(torch::kFloat32);
   }
-  if (!opts.poses.empty()) source->load_poses_checked(opts.poses, calib.get());
+  if (!opts.poses.empty()) {
+    const auto world_from_cam0 = read_poses(opts.poses);
+    // A folder's length is known up front; a video's only as it is read (pose_of checks each frame).
+    if (source->kind() != "video") {
+      FD_CHECK_FILE(world_from_cam0.size(0) >= source->size_hint(), opts.poses, ": ", world_from_cam0.size(0),
+                    " poses for ", source->size_hint(), " images (one pose per frame)");
+    }
+    source->poses_ = calib ? torch::matmul(world_from_cam0, calib->cam0_from_cam(2)) : world_from_cam0;
+  }
   return source;
 }
 

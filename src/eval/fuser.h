@@ -66,11 +66,9 @@ struct Fuser {
   std::pair<torch::Tensor, torch::Tensor> mono(const torch::Tensor& image) {
     torch::NoGradGuard no_grad;
     const auto t0 = FuserClock::now();
-    const auto out = depth->forward(image);
-    auto d = nets::disp_to_depth(out.disp[0], options.depth.min_depth, options.depth.max_depth);
-    auto s = torch::exp(0.5 * out.log_var[0]);
+    auto e = nets::depth_estimate(depth->forward(image), options.depth);
     seconds_mono += seconds_since(t0);
-    return {d, s};
+    return {e.depth, e.inv_depth_std};
   }
 
   Pass run(const data::Batch& batch) {

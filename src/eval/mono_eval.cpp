@@ -12,7 +12,6 @@
 #include "fusiondepth/data/kitti_odometry.h"
 #include "fusiondepth/io/colormap.h"
 #include "fusiondepth/io/image.h"
-#include "fusiondepth/io/npy.h"
 #include "fusiondepth/io/text.h"
 #include "fusiondepth/nets/depth_net.h"
 #include "fusiondepth/train/checkpoint.h"

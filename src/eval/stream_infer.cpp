@@ -93,7 +93,7 @@ class Writer {
     if (!o.preview_video.empty()) video_ = std::make_unique<io::VideoWriter>(o.preview_video, o.video_fps);
   }
 
-  // Writes the frame's files; returns the seconds spent (added to the frame's compute time).
+  // Writes the frame's files and its frames.csv row; the writing time is added to `seconds`.
   void write(const data::Frame& f, const Output& out, const torch::Tensor& K, double seconds) {
     const auto t0 = detail::FuserClock::now();
     const auto stem = (dir_ / f.name).string();
@@ -222,15 +222,14 @@ StreamInferResult infer_stream(data::FrameSource& source, const std::string& out
     torch::NoGradGuard no_grad;
     Output out;
     const auto image = f.image.unsqueeze(0).to(device);
+    nets::DepthEstimate e;
     if (fused) {
-      auto [d, s] = fuser->mono(image);
-      out.depth = d[0][0].cpu();
-      out.inv_std = s[0][0].cpu();
+      std::tie(e.depth, e.inv_depth_std) = fuser->mono(image);
     } else {
-      const auto r = net->forward(image);
-      out.depth = nets::disp_to_depth(r.disp[0], o.model.depth.min_depth, o.model.depth.max_depth)[0][0].cpu();
-      if (!r.log_var.empty()) out.inv_std = torch::exp(0.5 * r.log_var[0])[0][0].cpu();
+      e = nets::depth_estimate(net->forward(image), o.model.depth);
     }
+    out.depth = e.depth[0][0].cpu();
+    if (e.inv_depth_std.defined()) out.inv_std = e.inv_depth_std[0][0].cpu();
     return out;
   };
   auto scaled = [](Output out, double scale) {

@@ -137,4 +137,12 @@ torch::Tensor disp_to_depth(const torch::Tensor& disp, double min_depth, double 
   return disp_to_inv_depth(disp, min_depth, max_depth).reciprocal();
 }
 
+DepthEstimate depth_estimate(const DepthNetOutput& output, const DepthNetOptions& options) {
+  TORCH_CHECK(!output.disp.empty(), "depth_estimate: the DepthNet output has no scales");
+  DepthEstimate e;
+  e.depth = disp_to_depth(output.disp[0], options.min_depth, options.max_depth);
+  if (!output.log_var.empty()) e.inv_depth_std = torch::exp(0.5 * output.log_var[0]);
+  return e;
+}
+
 }  // namespace fd::nets

@@ -71,10 +71,9 @@ void export_depth_net(DepthNet& net, const std::string& path, const ExportOption
   const auto example = torch::rand({1, 3, e.trace_height, e.trace_width});
   auto traced = [&](torch::jit::Stack inputs) -> torch::jit::Stack {
     const auto image = inputs.at(0).toTensor();
-    const auto out = net->forward(image);
-    const auto depth = disp_to_depth(out.disp[0], o.min_depth, o.max_depth);
-    const auto inv_std = out.log_var.empty() ? image.narrow(1, 0, 0) : torch::exp(0.5 * out.log_var[0]);
-    return {c10::ivalue::Tuple::create({depth, inv_std})};
+    const auto e = depth_estimate(net->forward(image), o);
+    const auto inv_std = e.inv_depth_std.defined() ? e.inv_depth_std : image.narrow(1, 0, 0);
+    return {c10::ivalue::Tuple::create({e.depth, inv_std})};
   };
   auto result = torch::jit::tracer::trace(
       {example}, traced, [](const torch::autograd::Variable&) { return std::string(); },

@@ -263,9 +263,8 @@ TrainResult train_fusion(const FusionTrainerOptions& o) {
       torch::NoGradGuard no_grad;
       const auto prior_out = prior ? prior->forward(b.image(0)) : nets::DepthNetOutput{};
       const auto& p = prior ? prior_out : out;
-      const auto depth0 = nets::disp_to_depth(p.disp[0], o.depth.min_depth, o.depth.max_depth);
-      const auto std0 = torch::exp(0.5 * p.log_var[0]);
-      fused = fusion::fuse(depth0, std0, fusion::unpack_observations(packed), o.fusion.filter, align);
+      const auto e = nets::depth_estimate(p, o.depth);
+      fused = fusion::fuse(e.depth, e.inv_depth_std, fusion::unpack_observations(packed), o.fusion.filter, align);
     }
     // Target inverse depth in the network's own scale (the filter ran in the MVS scale).
     const auto target = (fused.state.mu * fused.scale.view({-1, 1, 1, 1})).detach();

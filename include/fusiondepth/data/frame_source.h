@@ -34,6 +34,9 @@ struct Frame {
   torch::Tensor pose;     // [4,4] float64 world_from_cam (camera 2); undefined without poses
 };
 
+class FrameSource;
+std::unique_ptr<FrameSource> open_frame_source(const FrameSourceOptions& options);
+
 class FrameSource {
  public:
   virtual ~FrameSource() = default;
@@ -51,6 +54,7 @@ class FrameSource {
   const std::string& description() const { return description_; }
 
  protected:
+  friend std::unique_ptr<FrameSource> open_frame_source(const FrameSourceOptions& options);
   // Called by the sources once the native size is known (before the first frame is returned).
   void set_calibration(int native_width, int native_height);
   torch::Tensor pose_of(int64_t index) const;  // checks the poses file covers the frame

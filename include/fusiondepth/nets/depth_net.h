@@ -57,4 +57,13 @@ torch::Tensor disp_to_inv_depth(const torch::Tensor& disp, double min_depth, dou
 // Depth in metres: 1 / disp_to_inv_depth(disp); disp 0 -> max_depth, disp 1 -> min_depth.
 torch::Tensor disp_to_depth(const torch::Tensor& disp, double min_depth, double max_depth);
 
+// The full-resolution (scale 0) outputs in physical units: depth [B,1,H,W] (metres, with the
+// options' depth range) and the standard deviation of the inverse depth [B,1,H,W] (1/m,
+// exp(log_var / 2); undefined without uncertainty heads).
+struct DepthEstimate {
+  torch::Tensor depth;
+  torch::Tensor inv_depth_std;
+};
+DepthEstimate depth_estimate(const DepthNetOutput& output, const DepthNetOptions& options);
+
 }  // namespace fd::nets
