@@ -65,6 +65,7 @@ set(FD_SOURCES
   src/nets/cas_mvsnet.cpp
   src/nets/export.cpp
   src/losses/photometric.cpp
+  src/losses/photometric_cpu.cpp
   src/losses/mvs_loss.cpp
   src/train/checkpoint.cpp
   src/train/distributed.cpp

@@ -80,6 +80,11 @@ Runner add_evaluate(CLI::App& app) {
             eval::table_row(r.mono, "  same DepthNet alone"), "\n", eval::table_row(r.mvs, "  MVSNet alone"), "\n",
             "on the refined pixels only:\n", eval::table_row(r.fused_refined, "  fused"), "\n",
             eval::table_row(r.mono_refined, "  DepthNet"), "\n", eval::table_row(r.mvs_refined, "  MVSNet"), "\n",
+            "filter inputs (medians over the inlier observations, inverse depth 1/m): prior sigma0 ",
+            r.filter_inputs.prior_sigma, " (true error ", r.filter_inputs.prior_error, "), observation tau ",
+            r.filter_inputs.tau, " (true error ", r.filter_inputs.observation_error, "), |x - mu0| ",
+            r.filter_inputs.innovation, "; ", 100 * r.filter_inputs.outside_outlier_range,
+            "% of the observations outside [z_min, z_max]\n",
             "AUSE abs_rel / rmse / 1-a1: before refinement ", r.before.ause.at("abs_rel"), " / ",
             r.before.ause.at("rmse"), " / ", r.before.ause.at("one_minus_a1"), ", after ", r.after.ause.at("abs_rel"),
             " / ", r.after.ause.at("rmse"), " / ", r.after.ause.at("one_minus_a1"));

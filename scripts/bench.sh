@@ -21,6 +21,9 @@ fi
 echo "== loader"
 build/bench/bench_loader --benchmark_repetitions=$reps --benchmark_report_aggregates_only=true
 
+echo "== photometric error forward + backward: fused CPU kernel against the tensor-op composition"
+build/bench/bench_photometric --benchmark_repetitions=$reps --benchmark_report_aggregates_only=true
+
 # Monodepth2's training step: C++ (this library) against the Python reference on the same
 # LibTorch (Debian's python3-torch), both with tcmalloc and all cores.
 echo "== training step, C++ vs Python (same LibTorch)"
@@ -31,15 +34,24 @@ fi
 tcmalloc=$(ls /usr/lib/x86_64-linux-gnu/libtcmalloc_minimal.so.4)
 steps=8
 [ $quick -eq 1 ] && steps=3
+# C++ rows: the fused photometric kernel (default), the tensor-op composition it replaced
+# (FUSIONDEPTH_PHOTOMETRIC=composite: the "before" of that lever), and bf16 autocast (an option).
+rate() { echo "$1" | sed -E 's/.*: ([0-9.]+) img\/s.*/\1/'; }
 for cfg in "96 320 4" "192 640 2"; do
   set -- $cfg
-  cpp=$(build/bench/bench_train_step --height "$1" --width "$2" --batch "$3" --steps $steps)
-  py=$(LD_PRELOAD="$tcmalloc" /usr/bin/python3 bench/monodepth2_step.py --height "$1" --width "$2" --batch "$3" --steps $steps)
-  echo "$cpp"
+  args=(--height "$1" --width "$2" --batch "$3" --steps $steps)
+  py=$(LD_PRELOAD="$tcmalloc" /usr/bin/python3 bench/monodepth2_step.py "${args[@]}")
+  composite=$(FUSIONDEPTH_PHOTOMETRIC=composite build/bench/bench_train_step "${args[@]}")
+  cpp=$(build/bench/bench_train_step "${args[@]}")
+  bf16=$(build/bench/bench_train_step "${args[@]}" --bf16 1)
   echo "$py"
-  c=$(echo "$cpp" | sed -E 's/.*: ([0-9.]+) img\/s.*/\1/')
-  p=$(echo "$py" | sed -E 's/.*: ([0-9.]+) img\/s.*/\1/')
-  awk -v c="$c" -v p="$p" -v s="$1x$2" 'BEGIN { printf "ratio C++/Python at %s: %.2fx (target >= 1.5x)\n", s, c / p }'
+  echo "$composite  [photometric: tensor-op composition]"
+  echo "$cpp  [photometric: fused kernel]"
+  echo "$bf16  [photometric: fused kernel]"
+  p=$(rate "$py")
+  awk -v c="$(rate "$cpp")" -v o="$(rate "$composite")" -v b="$(rate "$bf16")" -v p="$p" -v s="$1x$2" 'BEGIN {
+    printf "ratio C++/Python at %s: %.2fx float32 (target >= 1.5x), %.2fx bf16 autocast; fused photometric kernel %.2fx the composition\n",
+           s, c / p, b / p, c / o }'
 done
 
 echo "== where the training step's time goes (LibTorch profiler, self time per operator)"

@@ -21,7 +21,7 @@ if [ $quick -eq 1 ]; then
   fused_eval=(--set eval.frame_stride=4); infer_stride=4
 else
   data=data/synthetic; indoor=data/indoor_dtu; frames=200; out=runs/demo
-  mono_steps=1500; mvs_steps=400; pd_steps=200; fusion_steps=300; extra=(); fused_eval=(); infer_stride=4
+  mono_steps=1500; mvs_steps=1200; pd_steps=200; fusion_steps=300; extra=(); fused_eval=(); infer_stride=4
 fi
 mkdir -p "$out"
 

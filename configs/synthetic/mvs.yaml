@@ -25,7 +25,7 @@ loss:
 train:
   out_dir: runs/demo/mvs
   batch_size: 2
-  num_steps: 400
+  num_steps: 1200
   lr: 0.001
   lr_decay_at: 0.75
   checkpoint_every: 200

@@ -59,6 +59,7 @@ struct Fuser {
   struct Pass {
     torch::Tensor mono_depth, mono_std;  // [B,1,H,W]
     torch::Tensor mvs_depth;             // [B,1,H,W]: reference t, first view set
+    std::vector<fusion::Observation> observations;  // per view set, as the filter took them
     fusion::FusionResult fused;
   };
 
@@ -79,8 +80,8 @@ struct Fuser {
     const auto depths = fusion::run_mvs(*mvs, batch, runs, options.fusion.mvs_batch);
     seconds_mvs += seconds_since(t0);
     t0 = FuserClock::now();
-    const auto obs = fusion::observe(batch, runs, depths, options.fusion);
-    p.fused = fusion::fuse(p.mono_depth, p.mono_std, obs, options.fusion.filter, options.align_scale());
+    p.observations = fusion::observe(batch, runs, depths, options.fusion);
+    p.fused = fusion::fuse(p.mono_depth, p.mono_std, p.observations, options.fusion.filter, options.align_scale());
     seconds_fusion += seconds_since(t0);
     p.mvs_depth = depths[mvs_reference];
     return p;

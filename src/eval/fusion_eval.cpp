@@ -70,6 +70,9 @@ FusedEvalResult evaluate_fused(const FusedEvalOptions& o) {
   GroupAccumulator groups, mono_groups;
   SparsificationAccumulator before, after;
   double inliers = 0, refined = 0, scale = 0;
+  struct {  // every 4th inlier observation with GT
+    std::vector<torch::Tensor> prior_sigma, tau, innovation, prior_error, observation_error, outside;
+  } filter_in;
   core::ProgressOptions po;
   po.unit = "frames";
   core::Progress progress("evaluate fused", static_cast<int64_t>(dataset.size()), po);
@@ -107,6 +110,28 @@ FusedEvalResult evaluate_fused(const FusedEvalOptions& o) {
         fused_ref.add(compute_depth_errors(fused * frame.errors.scale, gt_refined, fixed));
         mono_ref.add(compute_depth_errors(mono * mono_errors.scale, gt_refined, fixed));
         mvs_ref.add(compute_depth_errors(mvs, gt_refined, fixed));
+      }
+    }
+    {
+      // The filter's inputs on its inlier observations, and their true errors (GT at the network's
+      // resolution, nearest): how well sigma0 and tau describe the prior's and the MVSNet's errors.
+      const int64_t hn = fr.prior_depth.size(2), wn = fr.prior_depth.size(3);
+      const auto gt_net = resize_nearest(gt.view({1, 1, gt.size(0), gt.size(1)}), hn, wn).to(fr.prior_depth.device());
+      const auto gt_ok = ((gt_net > metric.min_depth) & (gt_net < metric.max_depth)).view({1, 1, hn, wn});
+      const auto inv_gt = 1.0 / gt_net.clamp_min(metric.min_depth).view({1, 1, hn, wn});
+      const auto mu0 = 1.0 / fr.prior_depth;
+      for (const auto& ob : pass.observations) {
+        const auto v = (ob.valid & gt_ok).reshape({-1});
+        const auto take = [&](const torch::Tensor& t) {
+          return t.reshape({-1}).masked_select(v).slice(0, 0, c10::nullopt, 4).cpu();
+        };
+        filter_in.prior_sigma.push_back(take(fr.prior_sigma));
+        filter_in.tau.push_back(take(ob.tau2.sqrt()));
+        filter_in.innovation.push_back(take((ob.inv_depth - mu0).abs()));
+        filter_in.prior_error.push_back(take((mu0 - inv_gt).abs()));
+        filter_in.observation_error.push_back(take((ob.inv_depth - inv_gt).abs()));
+        filter_in.outside.push_back(
+            take(((ob.inv_depth > fr.state.z_max) | (ob.inv_depth < fr.state.z_min)).to(torch::kFloat32)));
       }
     }
     for (auto n : fr.inliers) inliers += static_cast<double>(n);
@@ -156,6 +181,16 @@ FusedEvalResult evaluate_fused(const FusedEvalOptions& o) {
   result.mono_groups = mono_groups.mean();
   result.before = before.mean();
   result.after = after.mean();
+  if (!filter_in.tau.empty() && torch::cat(filter_in.tau).numel() > 0) {
+    const auto median = [](const std::vector<torch::Tensor>& v) { return torch::cat(v).median().item<double>(); };
+    auto& fi = result.filter_inputs;
+    fi.prior_sigma = median(filter_in.prior_sigma);
+    fi.tau = median(filter_in.tau);
+    fi.innovation = median(filter_in.innovation);
+    fi.prior_error = median(filter_in.prior_error);
+    fi.observation_error = median(filter_in.observation_error);
+    fi.outside_outlier_range = torch::cat(filter_in.outside).mean().item<double>();
+  }
   result.inliers_per_frame = inliers / n;
   result.refined_fraction = refined / n;
   result.mean_scale = scale / n;
@@ -183,6 +218,10 @@ std::string fused_json(const FusedEvalResult& r) {
       "\"inliers_per_frame\":", r.inliers_per_frame, ",\"refined_fraction\":", r.refined_fraction,
       ",\"on_refined\":{\"fused\":", errors_json(r.fused_refined, frames, false), ",\"mono\":",
       errors_json(r.mono_refined, frames, false), ",\"mvs\":", errors_json(r.mvs_refined, frames, false), "}",
+      ",\"filter_inputs\":{\"prior_sigma\":", r.filter_inputs.prior_sigma, ",\"tau\":", r.filter_inputs.tau,
+      ",\"innovation\":", r.filter_inputs.innovation, ",\"prior_error\":", r.filter_inputs.prior_error,
+      ",\"observation_error\":", r.filter_inputs.observation_error,
+      ",\"outside_outlier_range\":", r.filter_inputs.outside_outlier_range, "}",
       ",\"scale_aligned\":", r.aligned ? "true" : "false", ",\"mean_scale\":", r.mean_scale,
       ",\"mono\":", errors_json(r.mono, frames, r.median_scaling),
       ",\"mvs\":", errors_json(r.mvs, frames, false), ",", groups_json(r.groups),

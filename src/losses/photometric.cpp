@@ -3,10 +3,13 @@
 #include <torch/torch.h>
 
 #include <cmath>
+#include <cstdlib>
+#include <cstring>
 
 #include "fusiondepth/core/check.h"
 #include "fusiondepth/geometry/projection.h"
 #include "fusiondepth/nets/depth_net.h"
+#include "photometric_cpu.h"
 
 namespace fd::losses {
 
@@ -36,11 +39,30 @@ torch::Tensor ssim_loss(const torch::Tensor& x, const torch::Tensor& y) {
   return ((1 - n / d) / 2).clamp(0, 1);
 }
 
-torch::Tensor photometric_error(const torch::Tensor& pred, const torch::Tensor& target, double alpha) {
+torch::Tensor photometric_error_composite(const torch::Tensor& pred, const torch::Tensor& target,
+                                          double alpha) {
   auto l1 = (pred - target).abs().mean(1, /*keepdim=*/true);
   if (alpha == 0) return l1;
   auto ssim = ssim_loss(pred, target).mean(1, /*keepdim=*/true);
   return alpha * ssim + (1 - alpha) * l1;
+}
+
+namespace {
+// FUSIONDEPTH_PHOTOMETRIC=composite turns the fused CPU kernel off (for benchmarks and checks).
+bool fused_kernel_enabled() {
+  static const bool enabled = [] {
+    const char* v = std::getenv("FUSIONDEPTH_PHOTOMETRIC");
+    return v == nullptr || std::strcmp(v, "composite") != 0;
+  }();
+  return enabled;
+}
+}  // namespace
+
+torch::Tensor photometric_error(const torch::Tensor& pred, const torch::Tensor& target, double alpha) {
+  if (alpha != 0 && fused_kernel_enabled() && detail::photometric_cpu_supports(pred, target)) {
+    return detail::photometric_error_cpu(pred, target, alpha);
+  }
+  return photometric_error_composite(pred, target, alpha);
 }
 
 torch::Tensor smoothness_loss(const torch::Tensor& disp, const torch::Tensor& image) {

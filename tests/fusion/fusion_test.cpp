@@ -411,6 +411,17 @@ TEST(TrainFusion, TinyRunTrainsResumesAndEvaluates) {
   const auto json = eval::fused_json(ev);
   EXPECT_NE(json.find("\"inliers_per_frame\":"), std::string::npos);
   EXPECT_NE(json.find("\"ause_after\":{"), std::string::npos);
+  EXPECT_NE(json.find("\"filter_inputs\":{\"prior_sigma\":"), std::string::npos);
+  const auto& fi = ev.filter_inputs;
+  for (double v : {fi.prior_sigma, fi.tau, fi.innovation, fi.prior_error, fi.observation_error}) {
+    EXPECT_TRUE(std::isfinite(v) && v >= 0) << v;
+  }
+  EXPECT_GE(fi.outside_outlier_range, 0.0);
+  EXPECT_LE(fi.outside_outlier_range, 1.0);
+  if (ev.refined_fraction > 0) {
+    EXPECT_GT(fi.tau, 0);
+    EXPECT_GT(fi.prior_sigma, 0);
+  }
 
   eval::FusedInferOptions io;
   io.eval = eo;

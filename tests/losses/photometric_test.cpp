@@ -52,8 +52,83 @@ TEST(Photometric, ErrorIsTheWeightedSumOfSsimAndL1) {
   auto x = torch::rand({1, 3, 8, 8}), y = torch::rand({1, 3, 8, 8});
   auto e = photometric_error(x, y, 0.85);
   auto expected = 0.85 * ssim_loss(x, y).mean(1, true) + 0.15 * (x - y).abs().mean(1, true);
-  EXPECT_TRUE(torch::allclose(e, expected));
+  EXPECT_TRUE(torch::allclose(e, expected, 2e-6, 2e-6));
   EXPECT_TRUE(torch::allclose(photometric_error(x, y, 0.0), (x - y).abs().mean(1, true)));
+}
+
+// The fused CPU kernel against the tensor-op composition: values and both input gradients, on
+// the smallest sizes reflection padding allows, odd sizes, and a non-contiguous input. In float64
+// the two agree to rounding; in float32 both carry the cancellation of E[x^2] - E[x]^2, so the
+// fused kernel must be about as close to the float64 result as the composition is (3x).
+TEST(Photometric, FusedKernelMatchesTheComposition) {
+  torch::manual_seed(3);
+  const std::vector<std::vector<int64_t>> shapes = {{1, 3, 2, 2}, {2, 3, 2, 5}, {1, 1, 3, 2}, {2, 3, 7, 9},
+                                                    {3, 2, 16, 33}};
+  struct Result {
+    torch::Tensor value, dx, dy;
+  };
+  auto run = [](bool fused, const torch::Tensor& x0, const torch::Tensor& y0, const torch::Tensor& g,
+                double alpha) {
+    auto x = x0.clone().requires_grad_(), y = y0.clone().requires_grad_();
+    auto e = fused ? photometric_error(x, y, alpha) : photometric_error_composite(x, y, alpha);
+    (e * g).sum().backward();
+    return Result{e.detach().to(torch::kFloat64), x.grad().to(torch::kFloat64), y.grad().to(torch::kFloat64)};
+  };
+  auto max_diff = [](const torch::Tensor& a, const torch::Tensor& b) { return (a - b).abs().max().item<double>(); };
+  for (const auto& shape : shapes) {
+    for (double alpha : {0.85, 1.0, 0.3}) {
+      auto x = torch::rand(shape, torch::kFloat64);
+      auto y = (0.7 * x + 0.3 * torch::rand(shape, torch::kFloat64)).clamp(0, 1);
+      auto g = torch::randn({shape[0], 1, shape[2], shape[3]}, torch::kFloat64);
+      const Result truth = run(false, x, y, g, alpha), fused64 = run(true, x, y, g, alpha);
+      ASSERT_EQ(fused64.value.sizes(), truth.value.sizes());
+      EXPECT_LE(max_diff(fused64.value, truth.value), 1e-12) << shape << " alpha " << alpha;
+      EXPECT_LE(max_diff(fused64.dx, truth.dx), 1e-10) << shape << " alpha " << alpha;
+      EXPECT_LE(max_diff(fused64.dy, truth.dy), 1e-10) << shape << " alpha " << alpha;
+      auto xf = x.to(torch::kFloat32), yf = y.to(torch::kFloat32), gf = g.to(torch::kFloat32);
+      const Result fused32 = run(true, xf, yf, gf, alpha), composite32 = run(false, xf, yf, gf, alpha);
+      EXPECT_LE(max_diff(fused32.value, truth.value), 3 * max_diff(composite32.value, truth.value) + 1e-6)
+          << shape << " alpha " << alpha;
+      EXPECT_LE(max_diff(fused32.dx, truth.dx), 3 * max_diff(composite32.dx, truth.dx) + 2e-6)
+          << shape << " alpha " << alpha;
+      EXPECT_LE(max_diff(fused32.dy, truth.dy), 3 * max_diff(composite32.dy, truth.dy) + 2e-6)
+          << shape << " alpha " << alpha;
+    }
+  }
+  // A non-contiguous view, and only the first input requiring a gradient.
+  auto big = torch::rand({2, 3, 10, 12});
+  auto x = big.index({torch::indexing::Slice(), torch::indexing::Slice(), torch::indexing::Slice(1, 9),
+                      torch::indexing::Slice(torch::indexing::None, torch::indexing::None, 2)});
+  auto y = torch::rand({6, 8, 3, 2}).permute({3, 2, 1, 0});
+  auto xg = x.detach().clone().requires_grad_();
+  photometric_error(xg, y).sum().backward();
+  auto xc = x.detach().clone().requires_grad_();
+  photometric_error_composite(xc, y).sum().backward();
+  EXPECT_TRUE(torch::allclose(xg.grad(), xc.grad(), 2e-6, 2e-6));
+}
+
+// Central differences of a random projection of the fused error (float64).
+TEST(Photometric, FusedKernelGradientMatchesFiniteDifferences) {
+  torch::manual_seed(5);
+  auto x = torch::rand({2, 3, 4, 5}, torch::kFloat64), y = torch::rand({2, 3, 4, 5}, torch::kFloat64);
+  auto w = torch::randn({2, 1, 4, 5}, torch::kFloat64);
+  auto f = [&](const torch::Tensor& a, const torch::Tensor& b) {
+    return (photometric_error(a, b, 0.85) * w).sum().item<double>();
+  };
+  auto xg = x.clone().requires_grad_(), yg = y.clone().requires_grad_();
+  (photometric_error(xg, yg, 0.85) * w).sum().backward();
+  const double eps = 1e-6;
+  for (int which = 0; which < 2; ++which) {
+    const auto& base = which == 0 ? x : y;
+    auto grad = (which == 0 ? xg : yg).grad().flatten();
+    for (int64_t k = 0; k < base.numel(); ++k) {
+      auto plus = base.clone(), minus = base.clone();
+      plus.view(-1)[k] += eps;
+      minus.view(-1)[k] -= eps;
+      const double fd = which == 0 ? (f(plus, y) - f(minus, y)) / (2 * eps) : (f(x, plus) - f(x, minus)) / (2 * eps);
+      ASSERT_NEAR(grad[k].item<double>(), fd, 1e-6) << (which == 0 ? "pred" : "target") << " element " << k;
+    }
+  }
 }
 
 TEST(Smoothness, IsZeroForConstantDisparityAndEdgeAware) {

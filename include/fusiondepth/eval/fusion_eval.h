@@ -45,6 +45,15 @@ struct FusedEvalResult {
   GroupErrors mono_groups;
   SparsificationCurves before;    // DepthNet depth ranked by its relative uncertainty sigma0/mu0
   SparsificationCurves after;     // refined depth ranked by sigma/mu
+  // What the filter was given, over its inlier observations (all view sets) where GT exists:
+  // medians, in inverse depth (1/m), of the prior's std sigma0, the observation's std tau, the
+  // innovation |x - mu0|, and the true errors |mu0 - 1/gt| and |x - 1/gt|; and the fraction of
+  // observations outside the uniform outlier range [z_min, z_max]. A calibrated filter has
+  // sigma0 ~ prior_error and tau ~ observation_error (up to the Gaussian median factor 0.67).
+  struct FilterInputs {
+    double prior_sigma = 0, tau = 0, innovation = 0, prior_error = 0, observation_error = 0;
+    double outside_outlier_range = 0;
+  } filter_inputs;
   double inliers_per_frame = 0;   // inlier observations per frame, summed over the view sets
   double refined_fraction = 0;    // fraction of pixels with at least one inlier observation
   double mean_scale = 1;          // mean scale-alignment factor (1 without alignment)
@@ -56,7 +65,8 @@ struct FusedEvalResult {
 FusedEvalResult evaluate_fused(const FusedEvalOptions& options);
 
 // JSON of a fused evaluation: errors_json of the fused depth plus "inliers_per_frame",
-// "refined_fraction", "on_refined": {"fused","mono","mvs"}, "scale_aligned", "mean_scale", "mono", "mvs", "groups", "mono_groups",
+// "refined_fraction", "on_refined": {"fused","mono","mvs"}, "filter_inputs": {"prior_sigma",
+// "tau","innovation","prior_error","observation_error","outside_outlier_range"} (medians), "scale_aligned", "mean_scale", "mono", "mvs", "groups", "mono_groups",
 // "ause_before", "ause_after", "sparsification": {"before":..,"after":..}, "seconds_per_frame".
 std::string fused_json(const FusedEvalResult& result);
 

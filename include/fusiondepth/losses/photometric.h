@@ -13,8 +13,16 @@ namespace fd::losses {
 torch::Tensor ssim_loss(const torch::Tensor& x, const torch::Tensor& y);
 
 // alpha * mean_c(ssim_loss) + (1 - alpha) * mean_c(|pred - target|): [B,C,H,W] -> [B,1,H,W].
+// On CPU (float32/float64, H and W >= 2) one fused kernel computes it and its gradients (with
+// respect to pred and target) without the composition's temporaries; elsewhere, or with
+// FUSIONDEPTH_PHOTOMETRIC=composite in the environment, it is photometric_error_composite. The
+// fused kernel's backward is not itself differentiable (no double backward).
 torch::Tensor photometric_error(const torch::Tensor& pred, const torch::Tensor& target,
                                 double alpha = 0.85);
+
+// The same error composed of tensor ops (ssim_loss and the L1 term): any device and dtype.
+torch::Tensor photometric_error_composite(const torch::Tensor& pred, const torch::Tensor& target,
+                                          double alpha = 0.85);
 
 // Edge-aware smoothness mean(|dx d| exp(-mean_c |dx I|)) + mean(|dy d| exp(-mean_c |dy I|)).
 // disp [B,1,H,W], image [B,3,H,W] at the same resolution. Pass mean-normalised disparity.
