@@ -50,13 +50,16 @@ fusion:
     max_relative_depth_error: 0.01   # paper: 0.001; the CPU-trained MVSNet agrees with itself
                                      # to 0.1 % on only 6 % of the pixels (CasMVSNet's filter: 0.01)
     min_consistent_views: 1
-    pixel_noise: 1.0
+    pixel_noise: 0.125               # SVO's 1 px made tau 12x this MVSNet's true inverse-depth
+                                     # error on validation sequence 01 (evaluate's filter_inputs)
   filter:
     a0: 10.0
     b0: 10.0
     min_inv_depth: 0.000001
-    outlier_range_sigmas: 1.0
-    min_sigma: 0.000001
+    outlier_range_sigmas: 5.0        # paper eq. 11: 1 (mu0 +- sigma0); with 1 the uniform term
+                                     # calls most observations outliers (58 % fall outside it)
+    min_sigma: 0.01                  # floor of the prior's inverse-depth std (1/m): the head's
+                                     # sigma fits the median error, not the tail (sequence 01)
 train:
   out_dir: runs/demo/fusion
   batch_size: 4
