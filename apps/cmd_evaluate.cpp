@@ -84,7 +84,8 @@ Runner add_evaluate(CLI::App& app) {
             r.filter_inputs.prior_sigma, " (true error ", r.filter_inputs.prior_error, "), observation tau ",
             r.filter_inputs.tau, " (true error ", r.filter_inputs.observation_error, "), |x - mu0| ",
             r.filter_inputs.innovation, "; ", 100 * r.filter_inputs.outside_outlier_range,
-            "% of the observations outside [z_min, z_max]\n",
+            "% of the observations outside [z_min, z_max]; RMS true error of the prior ",
+            r.filter_inputs.prior_error_rms, ", of the observations ", r.filter_inputs.observation_error_rms, "\n",
             "AUSE abs_rel / rmse / 1-a1: before refinement ", r.before.ause.at("abs_rel"), " / ",
             r.before.ause.at("rmse"), " / ", r.before.ause.at("one_minus_a1"), ", after ", r.after.ause.at("abs_rel"),
             " / ", r.after.ause.at("rmse"), " / ", r.after.ause.at("one_minus_a1"));

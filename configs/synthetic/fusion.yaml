@@ -47,8 +47,11 @@ fusion:
   cache_observations: true
   consistency:
     max_reprojection_error: 1.0
-    max_relative_depth_error: 0.01   # paper: 0.001; the CPU-trained MVSNet agrees with itself
-                                     # to 0.1 % on only 6 % of the pixels (CasMVSNet's filter: 0.01)
+    max_relative_depth_error: 0.05   # paper: 0.001; the CPU-trained MVSNet agrees with itself
+                                     # to 0.1 % on only 6 % of the pixels. Validation sequence 01:
+                                     # 0.005 / 0.01 / 0.02 / 0.05 / 0.1 refine 35 / 51 / 67 / 82 /
+                                     # 87 % of the pixels, fused Abs Rel 0.322 / 0.290 / 0.269 /
+                                     # 0.238 / 0.231, RMSE 5.45 / 5.17 / 5.16 / 5.09 / 5.15
     min_consistent_views: 1
     pixel_noise: 0.125               # SVO's 1 px made tau 12x this MVSNet's true inverse-depth
                                      # error on validation sequence 01 (evaluate's filter_inputs)
@@ -56,10 +59,13 @@ fusion:
     a0: 10.0
     b0: 10.0
     min_inv_depth: 0.000001
-    outlier_range_sigmas: 5.0        # paper eq. 11: 1 (mu0 +- sigma0); with 1 the uniform term
-                                     # calls most observations outliers (58 % fall outside it)
-    min_sigma: 0.01                  # floor of the prior's inverse-depth std (1/m): the head's
-                                     # sigma fits the median error, not the tail (sequence 01)
+    outlier_range_sigmas: 20.0       # paper eq. 11: 1 (mu0 +- sigma0); with 1 the uniform term
+                                     # calls most observations outliers (58 % fall outside it);
+                                     # 5 -> 20: fused Abs Rel 0.298 -> 0.290 (sequence 01)
+    min_sigma: 0.1                   # floor of the prior's inverse-depth std (1/m): the head's
+                                     # sigma fits the median error, not the heavy tail where the
+                                     # DepthNet is far off. Sequence 01, floor 0.01 / 0.02 / 0.05 /
+                                     # 0.1 / 0.2: fused Abs Rel 0.358 / 0.350 / 0.319 / 0.298 / 0.294
 train:
   out_dir: runs/demo/fusion
   batch_size: 4

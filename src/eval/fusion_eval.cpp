@@ -189,6 +189,11 @@ FusedEvalResult evaluate_fused(const FusedEvalOptions& o) {
     fi.innovation = median(filter_in.innovation);
     fi.prior_error = median(filter_in.prior_error);
     fi.observation_error = median(filter_in.observation_error);
+    const auto rms = [](const std::vector<torch::Tensor>& v) {
+      return torch::cat(v).to(torch::kFloat64).square().mean().sqrt().item<double>();
+    };
+    fi.prior_error_rms = rms(filter_in.prior_error);
+    fi.observation_error_rms = rms(filter_in.observation_error);
     fi.outside_outlier_range = torch::cat(filter_in.outside).mean().item<double>();
   }
   result.inliers_per_frame = inliers / n;
@@ -221,6 +226,8 @@ std::string fused_json(const FusedEvalResult& r) {
       ",\"filter_inputs\":{\"prior_sigma\":", r.filter_inputs.prior_sigma, ",\"tau\":", r.filter_inputs.tau,
       ",\"innovation\":", r.filter_inputs.innovation, ",\"prior_error\":", r.filter_inputs.prior_error,
       ",\"observation_error\":", r.filter_inputs.observation_error,
+      ",\"prior_error_rms\":", r.filter_inputs.prior_error_rms,
+      ",\"observation_error_rms\":", r.filter_inputs.observation_error_rms,
       ",\"outside_outlier_range\":", r.filter_inputs.outside_outlier_range, "}",
       ",\"scale_aligned\":", r.aligned ? "true" : "false", ",\"mean_scale\":", r.mean_scale,
       ",\"mono\":", errors_json(r.mono, frames, r.median_scaling),

@@ -412,8 +412,10 @@ TEST(TrainFusion, TinyRunTrainsResumesAndEvaluates) {
   EXPECT_NE(json.find("\"inliers_per_frame\":"), std::string::npos);
   EXPECT_NE(json.find("\"ause_after\":{"), std::string::npos);
   EXPECT_NE(json.find("\"filter_inputs\":{\"prior_sigma\":"), std::string::npos);
+  EXPECT_NE(json.find("\"prior_error_rms\":"), std::string::npos);
   const auto& fi = ev.filter_inputs;
-  for (double v : {fi.prior_sigma, fi.tau, fi.innovation, fi.prior_error, fi.observation_error}) {
+  for (double v : {fi.prior_sigma, fi.tau, fi.innovation, fi.prior_error, fi.observation_error, fi.prior_error_rms,
+                   fi.observation_error_rms}) {
     EXPECT_TRUE(std::isfinite(v) && v >= 0) << v;
   }
   EXPECT_GE(fi.outside_outlier_range, 0.0);

@@ -50,8 +50,11 @@ struct FusedEvalResult {
   // innovation |x - mu0|, and the true errors |mu0 - 1/gt| and |x - 1/gt|; and the fraction of
   // observations outside the uniform outlier range [z_min, z_max]. A calibrated filter has
   // sigma0 ~ prior_error and tau ~ observation_error (up to the Gaussian median factor 0.67).
+  // The RMS of the true errors is the maximum-likelihood Gaussian std: far above the median, the
+  // errors have a heavy tail, which fusion.filter.min_sigma should cover.
   struct FilterInputs {
     double prior_sigma = 0, tau = 0, innovation = 0, prior_error = 0, observation_error = 0;
+    double prior_error_rms = 0, observation_error_rms = 0;
     double outside_outlier_range = 0;
   } filter_inputs;
   double inliers_per_frame = 0;   // inlier observations per frame, summed over the view sets
@@ -66,7 +69,7 @@ FusedEvalResult evaluate_fused(const FusedEvalOptions& options);
 
 // JSON of a fused evaluation: errors_json of the fused depth plus "inliers_per_frame",
 // "refined_fraction", "on_refined": {"fused","mono","mvs"}, "filter_inputs": {"prior_sigma",
-// "tau","innovation","prior_error","observation_error","outside_outlier_range"} (medians), "scale_aligned", "mean_scale", "mono", "mvs", "groups", "mono_groups",
+// "tau","innovation","prior_error","observation_error" (medians),"prior_error_rms","observation_error_rms","outside_outlier_range"}, "scale_aligned", "mean_scale", "mono", "mvs", "groups", "mono_groups",
 // "ause_before", "ause_after", "sparsification": {"before":..,"after":..}, "seconds_per_frame".
 std::string fused_json(const FusedEvalResult& result);
 
