@@ -49,6 +49,11 @@ fusion:
   depth_checkpoint: runs/kitti/mono/last.pt
   mvs_checkpoint: runs/kitti/mvs/last.pt
   cache_observations: false
+  # The paper's values. Calibrate the check and the filter on a validation sequence that is not a
+  # test sequence: `evaluate --mode fused` reports what the filter was given (filter_inputs: tau and
+  # sigma0 beside the true errors, their RMS, the share outside the outlier range). On the synthetic
+  # data, the CPU-trained networks needed e2 0.05, pixel_noise 0.125, 20 sigmas and min_sigma 0.1
+  # (configs/synthetic/fusion.yaml, README "Measured"); a GPU-trained MVSNet should need less.
   consistency:
     max_reprojection_error: 1.0
     max_relative_depth_error: 0.001
