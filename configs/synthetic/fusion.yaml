@@ -50,7 +50,7 @@ fusion:
     max_relative_depth_error: 0.05   # paper: 0.001; the CPU-trained MVSNet agrees with itself
                                      # to 0.1 % on only 6 % of the pixels. Validation sequence 01:
                                      # 0.005 / 0.01 / 0.02 / 0.05 / 0.1 refine 35 / 51 / 67 / 82 /
-                                     # 87 % of the pixels, fused Abs Rel 0.322 / 0.290 / 0.269 /
+                                     # 87 % of the pixels, fused Abs Rel 0.322 (5 sigmas) / 0.290 / 0.269 /
                                      # 0.238 / 0.231, RMSE 5.45 / 5.17 / 5.16 / 5.09 / 5.15
     min_consistent_views: 1
     pixel_noise: 0.125               # SVO's 1 px made tau 12x this MVSNet's true inverse-depth
