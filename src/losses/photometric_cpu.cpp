@@ -74,6 +74,32 @@ struct RowBuffers {
   std::vector<T*> row;
 };
 
+// Calls fn(r, b, i, rows) for every output row r = b * h + i of the batch, in parallel over rows;
+// each worker owns five zero-initialised row buffers (`rows`, RowBuffers' layout). The grain is
+// measured in samples: kRowGrain / w rows per task (bench_photometric: 8192 and 16384 time the
+// same on two threads, where parallel_for splits the rows in two anyway).
+constexpr int64_t kRowGrain = 8192;
+
+template <typename T, typename RowFn>
+void for_each_row(Shape s, const RowFn& fn) {
+  at::parallel_for(0, s.b * s.h, std::max<int64_t>(1, kRowGrain / s.w), [&](int64_t begin, int64_t end) {
+    RowBuffers<T> buf(5, s.w);
+    for (int64_t r = begin; r < end; ++r) fn(r, r / s.h, r % s.h, buf.row.data());
+  });
+}
+
+// For each channel of output row i of image b: fills `rows` with box_row's window sums of (x, y)
+// and calls fn(off), off the channel plane's offset in x and y.
+template <typename T, typename ChannelFn>
+void for_each_channel_window(const T* x, const T* y, Shape s, int64_t b, int64_t i, T* const* rows,
+                             const ChannelFn& fn) {
+  for (int64_t c = 0; c < s.c; ++c) {
+    const int64_t off = (b * s.c + c) * s.h * s.w;
+    box_row(x + off, y + off, s.h, s.w, i, rows);
+    fn(off);
+  }
+}
+
 // The window means of pixel j of a row from box_row's sums, and the SSIM factors
 // A1, A2 (numerator) and B1, B2 (denominator).
 template <typename T>
@@ -97,26 +123,17 @@ template <typename T>
 void forward_kernel(const T* x, const T* y, T* out, Shape s, double alpha) {
   const T wa = static_cast<T>(alpha / s.c), wl = static_cast<T>((1 - alpha) / s.c);
   const T c1 = static_cast<T>(kC1), c2 = static_cast<T>(kC2);
-  const int64_t plane = s.h * s.w;
-  at::parallel_for(0, s.b * s.h, std::max<int64_t>(1, 16384 / s.w), [&](int64_t begin, int64_t end) {
-    RowBuffers<T> buf(5, s.w);
-    for (int64_t r = begin; r < end; ++r) {
-      const int64_t b = r / s.h, i = r % s.h;
-      T* o = out + r * s.w;
-      std::fill(o, o + s.w, T(0));
-      for (int64_t c = 0; c < s.c; ++c) {
-        const T* xp = x + (b * s.c + c) * plane;
-        const T* yp = y + (b * s.c + c) * plane;
-        box_row(xp, yp, s.h, s.w, i, buf.row.data());
-        const T* const* rows = buf.row.data();
-        const T *xr = xp + i * s.w, *yr = yp + i * s.w;
-        for (int64_t j = 0; j < s.w; ++j) {
-          const Window<T> q = window(rows, j, c1, c2);
-          const T v = std::min(std::max((1 - q.a1 * q.a2 / (q.b1 * q.b2)) / 2, T(0)), T(1));
-          o[j] += wa * v + wl * std::abs(xr[j] - yr[j]);
-        }
+  for_each_row<T>(s, [&](int64_t r, int64_t b, int64_t i, T* const* rows) {
+    T* o = out + r * s.w;
+    std::fill(o, o + s.w, T(0));
+    for_each_channel_window(x, y, s, b, i, rows, [&](int64_t off) {
+      const T *xr = x + off + i * s.w, *yr = y + off + i * s.w;
+      for (int64_t j = 0; j < s.w; ++j) {
+        const Window<T> q = window(rows, j, c1, c2);
+        const T v = std::min(std::max((1 - q.a1 * q.a2 / (q.b1 * q.b2)) / 2, T(0)), T(1));
+        o[j] += wa * v + wl * std::abs(xr[j] - yr[j]);
       }
-    }
+    });
   });
 }
 
@@ -126,36 +143,28 @@ void stat_grad_kernel(const T* x, const T* y, const T* g, T* gmx, T* gmy, T* ge,
                       double alpha) {
   const T wa = static_cast<T>(alpha / s.c);
   const T c1 = static_cast<T>(kC1), c2 = static_cast<T>(kC2);
-  const int64_t plane = s.h * s.w;
-  at::parallel_for(0, s.b * s.h, std::max<int64_t>(1, 8192 / s.w), [&](int64_t begin, int64_t end) {
-    RowBuffers<T> buf(5, s.w);
-    for (int64_t r = begin; r < end; ++r) {
-      const int64_t b = r / s.h, i = r % s.h;
-      const T* gr = g + r * s.w;
-      for (int64_t c = 0; c < s.c; ++c) {
-        const int64_t off = (b * s.c + c) * plane;
-        box_row(x + off, y + off, s.h, s.w, i, buf.row.data());
-        const T* const* rows = buf.row.data();
-        T* omx = gmx + off + i * s.w;
-        T* omy = gmy ? gmy + off + i * s.w : nullptr;
-        T* oe = ge + off + i * s.w;
-        T* oxy = gexy + off + i * s.w;
-        for (int64_t j = 0; j < s.w; ++j) {
-          const Window<T> q = window(rows, j, c1, c2);
-          const T mx = q.mx, my = q.my, a1 = q.a1, a2 = q.a2, b1 = q.b1, b2 = q.b2;
-          const T n = a1 * a2, d = b1 * b2;
-          const T v = (1 - n / d) / 2;
-          // clamp's gradient passes where 0 <= v <= 1 (as torch's clamp backward).
-          const T gv = (v >= T(0) && v <= T(1)) ? wa * gr[j] : T(0);
-          const T gn = -gv / (2 * d), gd = gv * n / (2 * d * d);
-          const T ga1 = gn * a2, ga2 = gn * a1, gb1 = gd * b2, gb2 = gd * b1;
-          omx[j] = 2 * my * (ga1 - ga2) + 2 * mx * (gb1 - gb2);
-          if (omy) omy[j] = 2 * mx * (ga1 - ga2) + 2 * my * (gb1 - gb2);
-          oe[j] = gb2;
-          oxy[j] = 2 * ga2;
-        }
+  for_each_row<T>(s, [&](int64_t r, int64_t b, int64_t i, T* const* rows) {
+    const T* gr = g + r * s.w;
+    for_each_channel_window(x, y, s, b, i, rows, [&](int64_t off) {
+      T* omx = gmx + off + i * s.w;
+      T* omy = gmy ? gmy + off + i * s.w : nullptr;
+      T* oe = ge + off + i * s.w;
+      T* oxy = gexy + off + i * s.w;
+      for (int64_t j = 0; j < s.w; ++j) {
+        const Window<T> q = window(rows, j, c1, c2);
+        const T mx = q.mx, my = q.my, a1 = q.a1, a2 = q.a2, b1 = q.b1, b2 = q.b2;
+        const T n = a1 * a2, d = b1 * b2;
+        const T v = (1 - n / d) / 2;
+        // clamp's gradient passes where 0 <= v <= 1 (as torch's clamp backward).
+        const T gv = (v >= T(0) && v <= T(1)) ? wa * gr[j] : T(0);
+        const T gn = -gv / (2 * d), gd = gv * n / (2 * d * d);
+        const T ga1 = gn * a2, ga2 = gn * a1, gb1 = gd * b2, gb2 = gd * b1;
+        omx[j] = 2 * my * (ga1 - ga2) + 2 * mx * (gb1 - gb2);
+        if (omy) omy[j] = 2 * mx * (ga1 - ga2) + 2 * my * (gb1 - gb2);
+        oe[j] = gb2;
+        oxy[j] = 2 * ga2;
       }
-    }
+    });
   });
 }
 
@@ -191,34 +200,31 @@ void input_grad_kernel(const T* x, const T* y, const T* g, const T* gmx, const T
                        const T* gexy, T* dx, T* dy, Shape s, double alpha) {
   const T wl = static_cast<T>((1 - alpha) / s.c), ninth = T(1) / T(9);
   const int64_t plane = s.h * s.w;
-  at::parallel_for(0, s.b * s.h, std::max<int64_t>(1, 8192 / s.w), [&](int64_t begin, int64_t end) {
-    RowBuffers<T> buf(5, s.w);  // u (scratch, zero padding), t_mx, t_my, t_e, t_exy
-    T *u = buf.row[0], *tmx = buf.row[1], *tmy = buf.row[2], *te = buf.row[3], *txy = buf.row[4];
-    for (int64_t r = begin; r < end; ++r) {
-      const int64_t b = r / s.h, i = r % s.h;
-      const T* gr = g + r * s.w;
-      for (int64_t c = 0; c < s.c; ++c) {
-        const int64_t off = (b * s.c + c) * plane;
-        box_adjoint_row(gmx + off, s.h, s.w, i, u, tmx);
-        if (dy) box_adjoint_row(gmy + off, s.h, s.w, i, u, tmy);
-        box_adjoint_row(ge + off, s.h, s.w, i, u, te);
-        box_adjoint_row(gexy + off, s.h, s.w, i, u, txy);
-        const T *xr = x + off + i * s.w, *yr = y + off + i * s.w;
-        if (dx) {
-          T* o = dx + off + i * s.w;
-          for (int64_t j = 0; j < s.w; ++j) {
-            const T e = xr[j] - yr[j];
-            const T sign = static_cast<T>((e > T(0)) - (e < T(0)));
-            o[j] = (tmx[j] + 2 * xr[j] * te[j] + yr[j] * txy[j]) * ninth + wl * gr[j] * sign;
-          }
+  // The five row buffers: u (scratch, zero padding), t_mx, t_my, t_e, t_exy.
+  for_each_row<T>(s, [&](int64_t r, int64_t b, int64_t i, T* const* rows) {
+    T *u = rows[0], *tmx = rows[1], *tmy = rows[2], *te = rows[3], *txy = rows[4];
+    const T* gr = g + r * s.w;
+    for (int64_t c = 0; c < s.c; ++c) {
+      const int64_t off = (b * s.c + c) * plane;
+      box_adjoint_row(gmx + off, s.h, s.w, i, u, tmx);
+      if (dy) box_adjoint_row(gmy + off, s.h, s.w, i, u, tmy);
+      box_adjoint_row(ge + off, s.h, s.w, i, u, te);
+      box_adjoint_row(gexy + off, s.h, s.w, i, u, txy);
+      const T *xr = x + off + i * s.w, *yr = y + off + i * s.w;
+      if (dx) {
+        T* o = dx + off + i * s.w;
+        for (int64_t j = 0; j < s.w; ++j) {
+          const T e = xr[j] - yr[j];
+          const T sign = static_cast<T>((e > T(0)) - (e < T(0)));
+          o[j] = (tmx[j] + 2 * xr[j] * te[j] + yr[j] * txy[j]) * ninth + wl * gr[j] * sign;
         }
-        if (dy) {
-          T* o = dy + off + i * s.w;
-          for (int64_t j = 0; j < s.w; ++j) {
-            const T e = xr[j] - yr[j];
-            const T sign = static_cast<T>((e > T(0)) - (e < T(0)));
-            o[j] = (tmy[j] + 2 * yr[j] * te[j] + xr[j] * txy[j]) * ninth - wl * gr[j] * sign;
-          }
+      }
+      if (dy) {
+        T* o = dy + off + i * s.w;
+        for (int64_t j = 0; j < s.w; ++j) {
+          const T e = xr[j] - yr[j];
+          const T sign = static_cast<T>((e > T(0)) - (e < T(0)));
+          o[j] = (tmy[j] + 2 * yr[j] * te[j] + xr[j] * txy[j]) * ninth - wl * gr[j] * sign;
         }
       }
     }
