@@ -74,7 +74,10 @@ Runner add_evaluate(CLI::App& app) {
         report = fd::core::str_cat(
             "frames: ", frames, ", median scaling: ", median ? "on" : "off", ", scale alignment: ",
             r.aligned ? fd::core::str_cat("on (mean factor ", r.mean_scale, ")") : std::string("off"),
-            ", inlier observations per frame: ", static_cast<int64_t>(r.inliers_per_frame), ", refined pixels: ",
+            ", inlier observations per frame: ", static_cast<int64_t>(r.inliers_per_frame),
+            r.gated_per_frame > 0 ? fd::core::str_cat(" (", static_cast<int64_t>(r.gated_per_frame), " more gated by the depth ratio)")
+                                  : std::string(),
+            ", refined pixels: ",
             100 * r.refined_fraction, "%, ", static_cast<int>(1000 * r.seconds_mvs), " ms MVS + ",
             static_cast<int>(1000 * r.seconds_fusion), " ms fusion per frame\n",
             eval::table_row(r.mono, "  same DepthNet alone"), "\n", eval::table_row(r.mvs, "  MVSNet alone"), "\n",

@@ -65,6 +65,8 @@ fusion:
     min_inv_depth: 0.000001
     outlier_range_sigmas: 1.0
     min_sigma: 0.000001
+    max_depth_ratio: 0.0             # off, as in the paper; the synthetic data uses 5 against
+                                     # moving cars' consistently wrong MVS depth
 train:
   out_dir: runs/kitti/fusion
   batch_size: 12

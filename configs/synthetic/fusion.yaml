@@ -66,6 +66,13 @@ fusion:
                                      # sigma fits the median error, not the heavy tail where the
                                      # DepthNet is far off. Sequence 01, floor 0.01 / 0.02 / 0.05 /
                                      # 0.1 / 0.2: fused Abs Rel 0.358 / 0.350 / 0.319 / 0.298 / 0.294
+    max_depth_ratio: 5.0             # not in the paper (0 = off): observations more than 5x off the
+                                     # prior's depth are not used. Moving cars pass the check with
+                                     # consistently wrong depth (one ahead triangulates too far, an
+                                     # oncoming one too near). Sequence 01, test time, gate off / 5 / 3:
+                                     # fused Abs Rel 0.192 / 0.180 / 0.179, RMSE 4.97 / 4.46 / 4.42,
+                                     # moving cars 0.666 / 0.519 / 0.505; training with the gate
+                                     # (stage 2 retrained, 5 / 3) moved these by <= 0.003
 train:
   out_dir: runs/demo/fusion
   batch_size: 4

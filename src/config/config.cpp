@@ -138,6 +138,7 @@ void visit(V& v, fusion::DepthFilterOptions& o) {
   v.field("min_inv_depth", o.min_inv_depth);
   v.field("outlier_range_sigmas", o.outlier_range_sigmas);
   v.field("min_sigma", o.min_sigma);
+  v.field("max_depth_ratio", o.max_depth_ratio);
 }
 
 template <typename V>

@@ -69,7 +69,7 @@ FusedEvalResult evaluate_fused(const FusedEvalOptions& o) {
   ErrorAccumulator fused_acc, mono_acc, mvs_acc, fused_ref, mono_ref, mvs_ref;
   GroupAccumulator groups, mono_groups;
   SparsificationAccumulator before, after;
-  double inliers = 0, refined = 0, scale = 0;
+  double inliers = 0, gated = 0, refined = 0, scale = 0;
   struct {  // every 4th inlier observation with GT
     std::vector<torch::Tensor> prior_sigma, tau, innovation, prior_error, observation_error, outside;
   } filter_in;
@@ -120,8 +120,9 @@ FusedEvalResult evaluate_fused(const FusedEvalOptions& o) {
       const auto gt_ok = ((gt_net > metric.min_depth) & (gt_net < metric.max_depth)).view({1, 1, hn, wn});
       const auto inv_gt = 1.0 / gt_net.clamp_min(metric.min_depth).view({1, 1, hn, wn});
       const auto mu0 = 1.0 / fr.prior_depth;
-      for (const auto& ob : pass.observations) {
-        const auto v = (ob.valid & gt_ok).reshape({-1});
+      for (size_t k = 0; k < pass.observations.size(); ++k) {
+        const auto& ob = pass.observations[k];
+        const auto v = (fr.used[k] & gt_ok).reshape({-1});
         const auto take = [&](const torch::Tensor& t) {
           return t.reshape({-1}).masked_select(v).slice(0, 0, c10::nullopt, 4).cpu();
         };
@@ -135,6 +136,7 @@ FusedEvalResult evaluate_fused(const FusedEvalOptions& o) {
       }
     }
     for (auto n : fr.inliers) inliers += static_cast<double>(n);
+    for (auto n : fr.gated) gated += static_cast<double>(n);
     refined += fr.refined.to(torch::kFloat64).mean().item<double>();
     scale += fr.scale[0].item<double>();
     // Uncertainty as a relative depth spread: sigma(1/d) / (1/d).
@@ -197,6 +199,7 @@ FusedEvalResult evaluate_fused(const FusedEvalOptions& o) {
     fi.outside_outlier_range = torch::cat(filter_in.outside).mean().item<double>();
   }
   result.inliers_per_frame = inliers / n;
+  result.gated_per_frame = gated / n;
   result.refined_fraction = refined / n;
   result.mean_scale = scale / n;
   result.seconds_mono = fuser.seconds_mono / n;
@@ -220,7 +223,8 @@ std::string fused_json(const FusedEvalResult& r) {
     return s + "}";
   };
   const std::string extra = core::str_cat(
-      "\"inliers_per_frame\":", r.inliers_per_frame, ",\"refined_fraction\":", r.refined_fraction,
+      "\"inliers_per_frame\":", r.inliers_per_frame, ",\"gated_per_frame\":", r.gated_per_frame,
+      ",\"refined_fraction\":", r.refined_fraction,
       ",\"on_refined\":{\"fused\":", errors_json(r.fused_refined, frames, false), ",\"mono\":",
       errors_json(r.mono_refined, frames, false), ",\"mvs\":", errors_json(r.mvs_refined, frames, false), "}",
       ",\"filter_inputs\":{\"prior_sigma\":", r.filter_inputs.prior_sigma, ",\"tau\":", r.filter_inputs.tau,

@@ -157,10 +157,17 @@ FusionResult fuse(const torch::Tensor& mono_depth, const torch::Tensor& mono_inv
   r.prior_sigma = mono_inv_std / s;
   r.state = init_depth_filter(r.prior_depth, r.prior_sigma, options);
   r.num_updates = torch::zeros_like(mono_depth, mono_depth.options().dtype(torch::kLong));
+  const double k = options.max_depth_ratio;
+  const auto mu0 = k > 0 ? r.state.mu.clone() : torch::Tensor();  // the gate's reference: the prior
   for (const auto& o : observations) {
-    const auto updated = update_depth_filter_masked(r.state, o.inv_depth, o.tau2, o.valid);
+    auto used = o.valid;
+    if (k > 0) used = used & (o.inv_depth * k >= mu0) & (o.inv_depth <= mu0 * k);
+    const auto updated = update_depth_filter_masked(r.state, o.inv_depth, o.tau2, used);
     r.num_updates = r.num_updates + updated.to(torch::kLong);
-    r.inliers.push_back(o.valid.sum().item<int64_t>());
+    const int64_t n = used.sum().item<int64_t>();
+    r.inliers.push_back(n);
+    r.gated.push_back(k > 0 ? o.valid.sum().item<int64_t>() - n : 0);
+    r.used.push_back(used);
   }
   r.refined = r.num_updates > 0;
   r.depth = 1.0 / r.state.mu.clamp_min(options.min_inv_depth);

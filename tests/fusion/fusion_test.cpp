@@ -324,6 +324,53 @@ TEST(Fusion, AlignsScaleAndRefinesTowardsObservations) {
   EXPECT_TRUE(back[0].inv_depth.equal(o.inv_depth));
 }
 
+TEST(Fusion, DepthRatioGateKeepsThePriorWhereTheObservationIsFarOff) {
+  // Prior 10 m everywhere; one row of observations per depth. With k = 3 the gate passes depths
+  // in [10/3, 30] m: 10, 25 and 3.5 m pass; 40 and 3 m (and 100 m) do not.
+  const std::vector<double> depths = {10.0, 25.0, 3.5, 40.0, 3.0, 100.0};
+  const std::vector<bool> pass = {true, true, true, false, false, false};
+  const int64_t h = static_cast<int64_t>(depths.size()), w = 4;
+  const auto prior = torch::full({1, 1, h, w}, 10.0f);
+  Observation o;
+  o.inv_depth = torch::empty_like(prior);
+  for (int64_t i = 0; i < h; ++i) o.inv_depth[0][0][i].fill_(1.0 / depths[static_cast<size_t>(i)]);
+  o.tau2 = torch::full_like(prior, 1e-6);
+  o.valid = torch::ones_like(prior, torch::kBool);
+  o.valid[0][0][0][0] = false;  // one inconsistent observation stays unused either way
+  DepthFilterOptions fo;
+  fo.outlier_range_sigmas = 1000;  // so that the uniform term alone would take every observation
+  fo.max_depth_ratio = 3;
+  const auto prior_std = torch::full_like(prior, 0.1);  // the synthetic config's floor
+  const auto gated = fuse(prior, prior_std, {o, o}, fo, /*align_scale=*/false);
+  fo.max_depth_ratio = 0;
+  const auto open = fuse(prior, prior_std, {o, o}, fo, /*align_scale=*/false);
+  ASSERT_EQ(gated.used.size(), 2u);
+  EXPECT_TRUE(open.used[0].equal(o.valid));
+  EXPECT_EQ(open.gated, (std::vector<int64_t>{0, 0}));
+  EXPECT_EQ(gated.gated, (std::vector<int64_t>{3 * w, 3 * w}));
+  EXPECT_EQ(gated.inliers, (std::vector<int64_t>{3 * w - 1, 3 * w - 1}));
+  for (int64_t i = 0; i < h; ++i) {
+    const bool in = pass[static_cast<size_t>(i)];
+    const auto row = gated.used[1][0][0][i];
+    EXPECT_EQ(row.slice(0, 1).all().item<bool>(), in) << "depth " << depths[static_cast<size_t>(i)];
+    const auto d = gated.depth[0][0][i].slice(0, 1);
+    if (in) {
+      // Refined: pulled from the prior to the (exact, tau = 1e-3) observation.
+      EXPECT_TRUE(((d - depths[static_cast<size_t>(i)]).abs() < 0.02 * depths[static_cast<size_t>(i)]).all().item<bool>())
+          << depths[static_cast<size_t>(i)];
+    } else {
+      // Gated: the prior, untouched; without the gate the filter takes the observation.
+      EXPECT_TRUE(d.equal(torch::full_like(d, 10.0f))) << depths[static_cast<size_t>(i)];
+      EXPECT_FALSE(gated.refined[0][0][i].slice(0, 1).any().item<bool>());
+      EXPECT_TRUE(open.refined[0][0][i].slice(0, 1).all().item<bool>());
+    }
+  }
+  fo.max_depth_ratio = 0.5;
+  EXPECT_NE(error_of([&] { fo.Check(); }).find("fusion.filter.max_depth_ratio"), std::string::npos);
+  fo.max_depth_ratio = 1.0;
+  EXPECT_NE(error_of([&] { fo.Check(); }).find("must be 0 (off) or > 1"), std::string::npos);
+}
+
 // Stage 1 (a few steps each) -> train_fusion -> evaluate --mode fused, on a tiny synthetic set.
 TEST(TrainFusion, TinyRunTrainsResumesAndEvaluates) {
   const auto dir = temp_dir();
@@ -410,6 +457,8 @@ TEST(TrainFusion, TinyRunTrainsResumesAndEvaluates) {
   EXPECT_TRUE(std::filesystem::exists(dir + "/eval/frames.csv"));
   const auto json = eval::fused_json(ev);
   EXPECT_NE(json.find("\"inliers_per_frame\":"), std::string::npos);
+  EXPECT_NE(json.find("\"gated_per_frame\":"), std::string::npos);
+  EXPECT_GE(ev.gated_per_frame, 0.0);
   EXPECT_NE(json.find("\"ause_after\":{"), std::string::npos);
   EXPECT_NE(json.find("\"filter_inputs\":{\"prior_sigma\":"), std::string::npos);
   EXPECT_NE(json.find("\"prior_error_rms\":"), std::string::npos);

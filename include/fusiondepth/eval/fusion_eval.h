@@ -57,7 +57,8 @@ struct FusedEvalResult {
     double prior_error_rms = 0, observation_error_rms = 0;
     double outside_outlier_range = 0;
   } filter_inputs;
-  double inliers_per_frame = 0;   // inlier observations per frame, summed over the view sets
+  double inliers_per_frame = 0;   // observations given to the filter per frame, summed over the view sets
+  double gated_per_frame = 0;     // consistent observations per frame the ratio gate rejected
   double refined_fraction = 0;    // fraction of pixels with at least one inlier observation
   double mean_scale = 1;          // mean scale-alignment factor (1 without alignment)
   bool aligned = false;
@@ -67,7 +68,7 @@ struct FusedEvalResult {
 
 FusedEvalResult evaluate_fused(const FusedEvalOptions& options);
 
-// JSON of a fused evaluation: errors_json of the fused depth plus "inliers_per_frame",
+// JSON of a fused evaluation: errors_json of the fused depth plus "inliers_per_frame", "gated_per_frame",
 // "refined_fraction", "on_refined": {"fused","mono","mvs"}, "filter_inputs": {"prior_sigma",
 // "tau","innovation","prior_error","observation_error" (medians),"prior_error_rms","observation_error_rms","outside_outlier_range"}, "scale_aligned", "mean_scale", "mono", "mvs", "groups", "mono_groups",
 // "ause_before", "ause_after", "sparsification": {"before":..,"after":..}, "seconds_per_frame".

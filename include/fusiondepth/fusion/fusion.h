@@ -63,13 +63,17 @@ struct FusionResult {
   torch::Tensor num_updates;  // [B,1,H,W] int64: observations the filter took
   torch::Tensor refined;      // [B,1,H,W] bool: num_updates > 0
   torch::Tensor scale;        // [B] factor applied to the monocular depth (1 without alignment)
-  std::vector<int64_t> inliers;  // per view set: inlier observations over the batch
+  std::vector<torch::Tensor> used;  // per view set: [B,1,H,W] bool, the observations the filter
+                                    // was given (consistent and inside the ratio gate)
+  std::vector<int64_t> inliers;  // per view set: observations given to the filter over the batch
+  std::vector<int64_t> gated;    // per view set: consistent observations the ratio gate rejected
 };
 
 // Filters the monocular depth [B,1,H,W] (metres) and its inverse-depth standard deviation with
 // the observations in order. With align_scale the monocular depth (and its std) is first scaled
 // per image by median(D_mvs / D_mono) over the pixels that have an observation (images without
-// any keep scale 1).
+// any keep scale 1). With options.max_depth_ratio = k > 0 an observation x is given to the filter
+// only where mu0 / k <= x <= k mu0 (mu0 the aligned prior's inverse depth).
 FusionResult fuse(const torch::Tensor& mono_depth, const torch::Tensor& mono_inv_std,
                   const std::vector<Observation>& observations, const DepthFilterOptions& options,
                   bool align_scale);

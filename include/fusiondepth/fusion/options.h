@@ -34,6 +34,14 @@ struct DepthFilterOptions {
   // Smallest prior standard deviation (inverse depth, 1/m): keeps a collapsed head from freezing
   // the prior.
   double min_sigma = 1e-6;
+  // Ratio gate on the innovation (not in the paper; 0 = off): an observation whose depth differs
+  // from the (scale-aligned) prior depth by more than this factor, either way (x outside
+  // [mu0 / k, k mu0]), is not given to the filter. The DepthNet's error is multiplicative, so the
+  // gate is on the depth ratio; its job is the MVS depth that is consistent across views but far
+  // off, as on independently moving cars (a car driving ahead of the camera triangulates too far,
+  // an oncoming one too near), which the consistency check cannot reject and a wide outlier range
+  // (outlier_range_sigmas) lets through.
+  double max_depth_ratio = 0.0;
 
   void Check() const;
 };
