@@ -67,6 +67,7 @@ fusion:
     min_sigma: 0.000001
     max_depth_ratio: 0.0             # off, as in the paper; the synthetic data uses 5 against
                                      # moving cars' consistently wrong MVS depth
+    disagreement_weight: 0.0         # the filter's posterior std, as in the paper (synthetic: 0.25)
 train:
   out_dir: runs/kitti/fusion
   batch_size: 12

@@ -73,6 +73,10 @@ fusion:
                                      # fused Abs Rel 0.192 / 0.180 / 0.179, RMSE 4.97 / 4.46 / 4.42,
                                      # moving cars 0.666 / 0.519 / 0.505; training with the gate
                                      # (stage 2 retrained, 5 / 3) moved these by <= 0.003
+    disagreement_weight: 0.25        # not in the paper (0 = posterior std): the reported sigma^2
+                                     # gains 0.25 (mu - mu0)^2, the even prior/posterior mixture's
+                                     # spread. Sequence 01, c = 0 / 0.25 / 1 / 4: AUSE of RMSE 1.29 /
+                                     # 1.11 / 1.11 / 1.14, of Abs Rel 0.041 / 0.038 / 0.040 / 0.046
 train:
   out_dir: runs/demo/fusion
   batch_size: 4

@@ -139,6 +139,7 @@ void visit(V& v, fusion::DepthFilterOptions& o) {
   v.field("outlier_range_sigmas", o.outlier_range_sigmas);
   v.field("min_sigma", o.min_sigma);
   v.field("max_depth_ratio", o.max_depth_ratio);
+  v.field("disagreement_weight", o.disagreement_weight);
 }
 
 template <typename V>

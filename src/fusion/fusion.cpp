@@ -158,7 +158,7 @@ FusionResult fuse(const torch::Tensor& mono_depth, const torch::Tensor& mono_inv
   r.state = init_depth_filter(r.prior_depth, r.prior_sigma, options);
   r.num_updates = torch::zeros_like(mono_depth, mono_depth.options().dtype(torch::kLong));
   const double k = options.max_depth_ratio;
-  const auto mu0 = k > 0 ? r.state.mu.clone() : torch::Tensor();  // the gate's reference: the prior
+  const auto mu0 = r.state.mu.clone();  // the prior: the gate's and the disagreement's reference
   for (const auto& o : observations) {
     auto used = o.valid;
     if (k > 0) used = used & (o.inv_depth * k >= mu0) & (o.inv_depth <= mu0 * k);
@@ -171,7 +171,8 @@ FusionResult fuse(const torch::Tensor& mono_depth, const torch::Tensor& mono_inv
   }
   r.refined = r.num_updates > 0;
   r.depth = 1.0 / r.state.mu.clamp_min(options.min_inv_depth);
-  r.sigma = r.state.sigma2.sqrt();
+  const double c = options.disagreement_weight;
+  r.sigma = c > 0 ? (r.state.sigma2 + c * (r.state.mu - mu0).square()).sqrt() : r.state.sigma2.sqrt();
   return r;
 }
 

@@ -27,6 +27,8 @@ void DepthFilterOptions::Check() const {
   FD_CHECK_ARG(min_sigma > 0, "fusion.filter.min_sigma must be > 0, got ", min_sigma);
   FD_CHECK_ARG(max_depth_ratio == 0 || (max_depth_ratio > 1 && std::isfinite(max_depth_ratio)),
                "fusion.filter.max_depth_ratio must be 0 (off) or > 1, got ", max_depth_ratio);
+  FD_CHECK_ARG(disagreement_weight >= 0 && std::isfinite(disagreement_weight),
+               "fusion.filter.disagreement_weight must be >= 0, got ", disagreement_weight);
 }
 
 void FusionOptions::Check() const {

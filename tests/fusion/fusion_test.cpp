@@ -365,6 +365,19 @@ TEST(Fusion, DepthRatioGateKeepsThePriorWhereTheObservationIsFarOff) {
       EXPECT_TRUE(open.refined[0][0][i].slice(0, 1).all().item<bool>());
     }
   }
+  // The disagreement term: the depth stays, sigma^2 gains c (mu - mu0)^2.
+  fo.max_depth_ratio = 3;
+  fo.disagreement_weight = 0.25;
+  const auto hedged = fuse(prior, prior_std, {o, o}, fo, /*align_scale=*/false);
+  EXPECT_TRUE(hedged.depth.equal(gated.depth));
+  const auto expected = (gated.sigma.square() + 0.25 * (1.0 / gated.depth - 0.1).square()).sqrt();
+  EXPECT_TRUE(hedged.sigma.allclose(expected, 1e-5, 1e-7));
+  // The 25 m row moved by 0.06 in inverse depth: its sigma is at least 0.5 * 0.06.
+  EXPECT_TRUE((hedged.sigma[0][0][1].slice(0, 1) > 0.0299).all().item<bool>());
+  EXPECT_TRUE((gated.sigma[0][0][1].slice(0, 1) < 0.002).all().item<bool>());
+  fo.disagreement_weight = -1;
+  EXPECT_NE(error_of([&] { fo.Check(); }).find("fusion.filter.disagreement_weight"), std::string::npos);
+  fo.disagreement_weight = 0;
   fo.max_depth_ratio = 0.5;
   EXPECT_NE(error_of([&] { fo.Check(); }).find("fusion.filter.max_depth_ratio"), std::string::npos);
   fo.max_depth_ratio = 1.0;

@@ -42,6 +42,14 @@ struct DepthFilterOptions {
   // an oncoming one too near), which the consistency check cannot reject and a wide outlier range
   // (outlier_range_sigmas) lets through.
   double max_depth_ratio = 0.0;
+  // Weight c of the disagreement term in the reported uncertainty (not in the paper; 0 = the
+  // filter's posterior std): sigma_reported^2 = sigma^2 + c (mu - mu0)^2, mu0 the prior's inverse
+  // depth. The Gaussian posterior is narrow wherever consistent observations agree with each
+  // other, also where they disagree with the prior by far more than either's stated std (the
+  // model then fails: one of the two is wrong). c = 0.25 is the variance the spread of the means
+  // adds to an even mixture of the prior and the posterior. Changes the reported sigma only,
+  // never the depth.
+  double disagreement_weight = 0.0;
 
   void Check() const;
 };
