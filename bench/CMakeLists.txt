@@ -1,5 +1,5 @@
 find_package(benchmark REQUIRED)
-foreach(name bench_render bench_loader bench_train_step bench_fusion bench_photometric)
+foreach(name bench_render bench_loader bench_train_step bench_fusion bench_photometric bench_ops)
   add_executable(${name} ${name}.cpp)
   target_link_libraries(${name} PRIVATE fusiondepth benchmark::benchmark ${OpenCV_LIBS})
   # -fPIC (not -fPIE) so the library's precompiled header can be reused.

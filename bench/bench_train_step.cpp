@@ -1,11 +1,14 @@
 // Training-step throughput of DepthNet + PoseNet (Monodepth2's step: ResNet-18 depth, separate
 // ResNet-18 PoseNet, frames {0,-1,+1}, 4 scales, full-resolution L_mono), and the machine's sgemm
 // peak for the achieved-GFLOP/s ratio.
-//   bench_train_step [--height H --width W --batch B --steps N --warmup K --threads T --profile 1 --bf16 1
-//                    --channels-last 1]
+//   bench_train_step [--height H --width W --batch B --steps N --warmup K --threads T --profile 1|N --bf16 1
+//                    --channels-last 1 --mkldnn 0 --zero-grad 1]
 // Prints one line per configuration: median img/s over the timed steps. --profile 1 adds one
 // step under LibTorch's profiler and prints where its time goes: self time per operator (time in
-// the operator minus the operators it called), the top ones and the forward/backward split.
+// the operator minus the operators it called), the top 15 (--profile N > 1: the top N) and the
+// forward/backward split. Levers measured against their "before": --mkldnn 0 runs ATen's own
+// convolutions instead of oneDNN's; --zero-grad 1 fills the gradients with zeros before each
+// step (Optimizer::zero_grad) instead of dropping them (train::clear_gradients, the trainer's way).
 #include <torch/torch.h>
 
 #include <ATen/autocast_mode.h>
@@ -25,6 +28,7 @@
 #include "fusiondepth/losses/photometric.h"
 #include "fusiondepth/nets/depth_net.h"
 #include "fusiondepth/nets/pose_net.h"
+#include "fusiondepth/train/loop.h"
 
 namespace {
 
@@ -48,7 +52,7 @@ double sgemm_gflops() {
 }
 
 // Self time per operator name from the profiler's push/pop ranges (each thread's ranges nest).
-void print_profile(const torch::autograd::profiler::thread_event_lists& lists, double step_ms) {
+void print_profile(const torch::autograd::profiler::thread_event_lists& lists, double step_ms, size_t top) {
   using torch::autograd::profiler::EventKind;
   using torch::autograd::profiler::LegacyEvent;
   std::map<std::string, std::pair<double, int>> self_us;  // name -> (self time, calls)
@@ -79,7 +83,7 @@ void print_profile(const torch::autograd::profiler::thread_event_lists& lists, d
   std::sort(rows.rbegin(), rows.rend());
   std::printf("profile of one step (%.0f ms wall; %.0f ms in operators, %.0f %% of it in backward nodes "
               "and the operators they call directly):\n", step_ms, total_us / 1e3, 100 * backward_us / std::max(total_us, 1.0));
-  for (size_t i = 0; i < std::min<size_t>(rows.size(), 15); ++i) {
+  for (size_t i = 0; i < std::min<size_t>(rows.size(), top); ++i) {
     std::printf("  %6.1f ms %5.1f %%  %6d calls  %s\n", rows[i].first / 1e3, 100 * rows[i].first / std::max(total_us, 1.0),
                 self_us[rows[i].second].second, rows[i].second.c_str());
   }
@@ -88,7 +92,7 @@ void print_profile(const torch::autograd::profiler::thread_event_lists& lists, d
 }  // namespace
 
 int main(int argc, char** argv) {
-  int height = 96, width = 320, batch = 4, steps = 8, warmup = 2, threads = 0, profile = 0, bf16 = 0, channels_last = 0;
+  int height = 96, width = 320, batch = 4, steps = 8, warmup = 2, threads = 0, profile = 0, bf16 = 0, channels_last = 0, mkldnn = 1, zero_grad = 0;
   for (int i = 1; i + 1 < argc; i += 2) {
     const std::string k = argv[i];
     const int v = std::atoi(argv[i + 1]);
@@ -101,8 +105,11 @@ int main(int argc, char** argv) {
     else if (k == "--profile") profile = v;
     else if (k == "--bf16") bf16 = v;
     else if (k == "--channels-last") channels_last = v;
+    else if (k == "--mkldnn") mkldnn = v;
+    else if (k == "--zero-grad") zero_grad = v;
   }
   const int n_threads = fd::core::set_num_threads(threads);
+  at::globalContext().setUserEnabledMkldnn(mkldnn != 0);
   torch::manual_seed(0);
   fd::nets::DepthNet depth{fd::nets::DepthNetOptions{}};
   fd::nets::PoseNet pose{fd::nets::PoseNetOptions{}};
@@ -128,7 +135,11 @@ int main(int argc, char** argv) {
           torch::profiler::impl::ProfilerConfig(torch::profiler::impl::ProfilerState::CPU));
     }
     const auto t0 = std::chrono::steady_clock::now();
-    optimizer.zero_grad();
+    if (zero_grad) {
+      optimizer.zero_grad();  // the gradients filled with zeros (the "before" of that lever)
+    } else {
+      fd::train::clear_gradients(params);  // as the trainer does
+    }
     if (bf16) {
       at::autocast::set_cpu_enabled(true);
       at::autocast::set_autocast_cpu_dtype(at::kBFloat16);
@@ -152,7 +163,7 @@ int main(int argc, char** argv) {
     optimizer.step();
     const double dt = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     if (profiling) {
-      print_profile(torch::autograd::profiler::disableProfilerLegacy(), dt * 1e3);
+      print_profile(torch::autograd::profiler::disableProfilerLegacy(), dt * 1e3, profile > 1 ? profile : 15);
     } else if (s >= warmup) {
       times.push_back(dt);
     }
@@ -163,7 +174,8 @@ int main(int argc, char** argv) {
   const double peak = sgemm_gflops();
   std::printf("cpp train step %dx%d batch %d threads %d%s%s: %.3f img/s (median of %d steps), "
               "%.1f GFLOP/s achieved, sgemm peak %.1f GFLOP/s (%.0f %%)\n",
-              height, width, batch, n_threads, bf16 ? " bf16" : "", channels_last ? " channels-last" : "", ips, steps, ips * gflop_per_image, peak,
+              height, width, batch, n_threads, bf16 ? " bf16" : "",
+              channels_last ? " channels-last" : (zero_grad ? " zero_grad" : (mkldnn ? "" : " no-mkldnn")), ips, steps, ips * gflop_per_image, peak,
               100.0 * ips * gflop_per_image / peak);
   return 0;
 }

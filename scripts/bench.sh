@@ -24,6 +24,9 @@ build/bench/bench_loader --benchmark_repetitions=$reps --benchmark_report_aggreg
 echo "== photometric error forward + backward: fused CPU kernel against the tensor-op composition"
 build/bench/bench_photometric --benchmark_repetitions=$reps --benchmark_report_aggregates_only=true
 
+echo "== PoseNet stem convolution forward + backward: two three-channel convolutions against one six-channel"
+build/bench/bench_ops --benchmark_repetitions=$reps --benchmark_report_aggregates_only=true
+
 # Monodepth2's training step: C++ (this library) against the Python reference on the same
 # LibTorch (Debian's python3-torch), both with tcmalloc and all cores.
 echo "== training step, C++ vs Python (same LibTorch)"
@@ -42,16 +45,18 @@ for cfg in "96 320 4" "192 640 2"; do
   args=(--height "$1" --width "$2" --batch "$3" --steps $steps)
   py=$(LD_PRELOAD="$tcmalloc" /usr/bin/python3 bench/monodepth2_step.py "${args[@]}")
   composite=$(FUSIONDEPTH_PHOTOMETRIC=composite build/bench/bench_train_step "${args[@]}")
+  zero=$(build/bench/bench_train_step "${args[@]}" --zero-grad 1)
   cpp=$(build/bench/bench_train_step "${args[@]}")
   bf16=$(build/bench/bench_train_step "${args[@]}" --bf16 1)
   echo "$py"
   echo "$composite  [photometric: tensor-op composition]"
-  echo "$cpp  [photometric: fused kernel]"
+  echo "$zero  [photometric: fused kernel; gradients zero-filled]"
+  echo "$cpp  [photometric: fused kernel; gradients dropped (default)]"
   echo "$bf16  [photometric: fused kernel]"
   p=$(rate "$py")
-  awk -v c="$(rate "$cpp")" -v o="$(rate "$composite")" -v b="$(rate "$bf16")" -v p="$p" -v s="$1x$2" 'BEGIN {
-    printf "ratio C++/Python at %s: %.2fx float32 (target >= 1.5x), %.2fx bf16 autocast; fused photometric kernel %.2fx the composition\n",
-           s, c / p, b / p, c / o }'
+  awk -v c="$(rate "$cpp")" -v o="$(rate "$composite")" -v z="$(rate "$zero")" -v b="$(rate "$bf16")" -v p="$p" -v s="$1x$2" 'BEGIN {
+    printf "ratio C++/Python at %s: %.2fx float32 (target >= 1.5x), %.2fx bf16 autocast; fused photometric kernel %.2fx the composition; dropped gradients %.2fx zero-filled\n",
+           s, c / p, b / p, c / o, c / z }'
 done
 
 echo "== where the training step's time goes (LibTorch profiler, self time per operator)"

@@ -546,12 +546,30 @@ std::vector<int64_t> ResNetEncoderImpl::channels() const {
   return {64, 64 * e, 128 * e, 256 * e, 512 * e};
 }
 
+// The stem convolution. On CPU, a stack of n > 1 images is convolved as n three-channel
+// convolutions with the matching slices of the weight, summed (the same sum over the input
+// channels, regrouped): oneDNN's kernel for three input channels is much faster than its
+// general one (the PoseNet's stem at 96x320 batch 4, forward + backward: 17 ms as one
+// six-channel convolution, 11 ms as two).
+torch::Tensor ResNetEncoderImpl::stem_conv(const torch::Tensor& x) {
+  const int64_t n = options_.num_input_images;
+  if (n == 1 || !x.device().is_cpu()) return conv1->forward(x);
+  namespace F = torch::nn::functional;
+  const auto opts = F::Conv2dFuncOptions().stride(2).padding(3);
+  torch::Tensor sum;
+  for (int64_t i = 0; i < n; ++i) {
+    auto part = F::conv2d(x.narrow(1, 3 * i, 3), conv1->weight.narrow(1, 3 * i, 3), opts);
+    sum = i == 0 ? part : sum + part;
+  }
+  return sum;
+}
+
 std::vector<torch::Tensor> ResNetEncoderImpl::forward(const torch::Tensor& x) {
   TORCH_CHECK(x.dim() == 4 && x.size(1) == 3 * options_.num_input_images, "ResNetEncoder: input must be [B,",
               3 * options_.num_input_images, ",H,W], got ", x.sizes());
   std::vector<torch::Tensor> features;
   features.reserve(5);
-  features.push_back(bn1->forward(conv1->forward(normalize_input(x))).relu_());
+  features.push_back(bn1->forward(stem_conv(normalize_input(x))).relu_());
   features.push_back(layer1->forward(torch::max_pool2d(features.back(), 3, 2, 1)));
   features.push_back(layer2->forward(features.back()));
   features.push_back(layer3->forward(features.back()));

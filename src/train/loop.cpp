@@ -27,6 +27,10 @@ namespace fd::train {
 
 namespace fs = std::filesystem;
 
+void clear_gradients(const std::vector<torch::Tensor>& parameters) {
+  for (auto p : parameters) p.mutable_grad().reset();
+}
+
 torch::Device resolve_device(const std::string& device) {
   if (device == "auto") return torch::cuda::is_available() ? torch::Device(torch::kCUDA) : torch::Device(torch::kCPU);
   if (device == "cpu") return torch::Device(torch::kCPU);
@@ -267,7 +271,7 @@ TrainResult run_training(TrainLoop& loop) {
     FD_CHECK(batch.has_value(), "loader ran out of batches at step ", state.step);
     const double lr = state.step >= decay_step ? o.lr * o.lr_decay_factor : o.lr;
     set_lr(optimizer, lr);
-    optimizer.zero_grad();
+    clear_gradients(loop.parameters);
     {
       torch::NoGradGuard no_grad;
       for (size_t i = 0; i < buffers.size(); ++i) saved_buffers[i] = buffers[i].clone();
@@ -288,10 +292,12 @@ TrainResult run_training(TrainLoop& loop) {
     if (good) {
       out.loss.backward();
       dist.average_gradients(loop.parameters);
-      double norm2 = 0;
+      // One reduction per gradient and one synchronisation (no squared copies).
+      std::vector<torch::Tensor> norms;
       for (const auto& p : loop.parameters) {
-        if (p.grad().defined()) norm2 += p.grad().pow(2).sum().item<double>();
+        if (p.grad().defined()) norms.push_back(p.grad().detach().norm().to(torch::kFloat64));
       }
+      const double norm2 = norms.empty() ? 0.0 : torch::stack(norms).pow(2).sum().item<double>();
       good = std::isfinite(norm2);
     }
     if (good) {
@@ -303,7 +309,7 @@ TrainResult run_training(TrainLoop& loop) {
     } else {
       ++state.skipped_steps;
       ++bad_in_row;
-      optimizer.zero_grad();
+      clear_gradients(loop.parameters);
       {
         torch::NoGradGuard no_grad;
         for (size_t i = 0; i < buffers.size(); ++i) buffers[i].copy_(saved_buffers[i]);

@@ -279,6 +279,43 @@ TEST(ResNetEncoder, SixChannelVariant) {
   EXPECT_ANY_THROW(encoder->forward(torch::rand({2, 3, 64, 64})));
 }
 
+// The stem of a stacked-image encoder runs as one three-channel convolution per image on CPU;
+// the features must be those of the one six-channel convolution (and batch norm, ReLU).
+TEST(ResNetEncoder, SixChannelStemEqualsOneConvolution) {
+  torch::manual_seed(0);
+  ResNetEncoder encoder(resnet_options(18, 2));
+  encoder->eval();
+  auto params = encoder->named_parameters();
+  auto buffers = encoder->named_buffers();
+  {
+    // Non-trivial batch-norm statistics so that the comparison sees them.
+    torch::NoGradGuard no_grad;
+    buffers["bn1.running_mean"].uniform_(-0.5, 0.5);
+    buffers["bn1.running_var"].uniform_(0.5, 2.0);
+    params["bn1.weight"].uniform_(0.5, 1.5);
+    params["bn1.bias"].uniform_(-0.5, 0.5);
+  }
+  const auto x = torch::rand({2, 6, 64, 96});
+  namespace F = torch::nn::functional;
+  auto& weight = params["conv1.weight"];
+  const auto conv = F::conv2d(ResNetEncoderImpl::normalize_input(x), weight, F::Conv2dFuncOptions().stride(2).padding(3));
+  const auto expected = torch::relu(F::batch_norm(
+      conv, buffers["bn1.running_mean"], buffers["bn1.running_var"],
+      F::BatchNormFuncOptions().weight(params["bn1.weight"]).bias(params["bn1.bias"]).training(false)));
+  const auto features = encoder->forward(x);
+  ASSERT_EQ(features[0].sizes(), expected.sizes());
+  EXPECT_LT((features[0] - expected).abs().max().item<double>(), 1e-4);
+  EXPECT_GT(expected.abs().max().item<double>(), 1.0);  // the comparison is not of zeros
+  // The weight's gradient through the two slices equals the one through the whole weight.
+  const auto upstream = torch::randn(expected.sizes());
+  (expected * upstream).sum().backward();
+  const auto expected_grad = weight.grad().clone();
+  weight.mutable_grad().reset();
+  (features[0] * upstream).sum().backward();
+  EXPECT_LT((weight.grad() - expected_grad).abs().max().item<double>(), 1e-3 * expected_grad.abs().max().item<double>());
+  EXPECT_GT(expected_grad.abs().max().item<double>(), 0.0);
+}
+
 TEST(ResNetEncoder, TorchvisionParameterNames) {
   ResNetEncoder encoder;
   const auto params = encoder->named_parameters();

@@ -35,6 +35,8 @@ class ResNetEncoderImpl : public torch::nn::Module {
   static torch::Tensor normalize_input(const torch::Tensor& x);
 
  private:
+  torch::Tensor stem_conv(const torch::Tensor& x);
+
   ResNetOptions options_;
   torch::nn::Conv2d conv1{nullptr};
   torch::nn::BatchNorm2d bn1{nullptr};

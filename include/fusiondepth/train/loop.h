@@ -50,6 +50,12 @@ struct TrainResult {
 // when options.resume is set and it exists.
 TrainResult run_training(TrainLoop& loop);
 
+// Drops the gradients of `parameters` (what zero_grad(set_to_none=True) does in Python) before a
+// step: backward then writes each gradient instead of adding it to zeros, and no fill of the
+// ~28M gradients runs. A parameter the loss does not reach keeps no gradient, which Adam skips
+// (its weights stay as they were, as with a zero gradient).
+void clear_gradients(const std::vector<torch::Tensor>& parameters);
+
 // "auto" -> CUDA when available, else CPU; "cpu"; "cuda"; "cuda:N".
 torch::Device resolve_device(const std::string& device);
 
