@@ -172,10 +172,14 @@ int main(int argc, char** argv) {
   // ~107 GFLOP of convolution per 192x640 image for this step (REFERENCE.md), scaled by pixels.
   const double gflop_per_image = 107.0 * (static_cast<double>(height) * width) / (192.0 * 640.0);
   const double peak = sgemm_gflops();
+  // Every lever that is not at its default, so that combinations read as they ran.
+  std::string label;
+  if (channels_last) label += " channels-last";
+  if (zero_grad) label += " zero_grad";
+  if (!mkldnn) label += " no-mkldnn";
   std::printf("cpp train step %dx%d batch %d threads %d%s%s: %.3f img/s (median of %d steps), "
               "%.1f GFLOP/s achieved, sgemm peak %.1f GFLOP/s (%.0f %%)\n",
-              height, width, batch, n_threads, bf16 ? " bf16" : "",
-              channels_last ? " channels-last" : (zero_grad ? " zero_grad" : (mkldnn ? "" : " no-mkldnn")), ips, steps, ips * gflop_per_image, peak,
+              height, width, batch, n_threads, bf16 ? " bf16" : "", label.c_str(), ips, steps, ips * gflop_per_image, peak,
               100.0 * ips * gflop_per_image / peak);
   return 0;
 }

@@ -549,13 +549,13 @@ std::vector<int64_t> ResNetEncoderImpl::channels() const {
 // The stem convolution. On CPU, a stack of n > 1 images is convolved as n three-channel
 // convolutions with the matching slices of the weight, summed (the same sum over the input
 // channels, regrouped): oneDNN's kernel for three input channels is much faster than its
-// general one (the PoseNet's stem at 96x320 batch 4, forward + backward: 17 ms as one
-// six-channel convolution, 11 ms as two).
+// general one (bench_ops, the PoseNet's stem forward + backward: 28.8 ms as one six-channel
+// convolution, 20.2 ms as two at 96x320 batch 4).
 torch::Tensor ResNetEncoderImpl::stem_conv(const torch::Tensor& x) {
   const int64_t n = options_.num_input_images;
   if (n == 1 || !x.device().is_cpu()) return conv1->forward(x);
   namespace F = torch::nn::functional;
-  const auto opts = F::Conv2dFuncOptions().stride(2).padding(3);
+  const auto opts = F::Conv2dFuncOptions().stride(conv1->options.stride()).padding(conv1->options.padding());
   torch::Tensor sum;
   for (int64_t i = 0; i < n; ++i) {
     auto part = F::conv2d(x.narrow(1, 3 * i, 3), conv1->weight.narrow(1, 3 * i, 3), opts);
