@@ -67,6 +67,7 @@ set(FD_SOURCES
   src/losses/photometric.cpp
   src/losses/photometric_cpu.cpp
   src/losses/mvs_loss.cpp
+  src/train/adam.cpp
   src/train/checkpoint.cpp
   src/train/distributed.cpp
   src/train/loop.cpp
@@ -104,6 +105,10 @@ target_compile_options(fusiondepth PRIVATE -Wall -Wextra -Wno-unused-parameter)
 if(FD_USE_PCH)
   target_precompile_headers(fusiondepth PRIVATE <torch/torch.h>)
 endif()
+# The fused Adam update vectorises its square root only without errno semantics (the one flag
+# that differs, so this file does without the precompiled header).
+set_source_files_properties(src/train/adam.cpp PROPERTIES COMPILE_OPTIONS -fno-math-errno
+                                                          SKIP_PRECOMPILE_HEADERS ON)
 
 # ---------------------------------------------------------------------------------------------
 # Program

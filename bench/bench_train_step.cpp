@@ -2,16 +2,23 @@
 // ResNet-18 PoseNet, frames {0,-1,+1}, 4 scales, full-resolution L_mono), and the machine's sgemm
 // peak for the achieved-GFLOP/s ratio.
 //   bench_train_step [--height H --width W --batch B --steps N --warmup K --threads T --profile 1|N --bf16 1
-//                    --channels-last 1 --mkldnn 0 --zero-grad 1]
+//                    --channels-last 1 --mkldnn 0 --zero-grad 1 --torch-adam 1 --uncertainty 1 --ab 1|2]
 // Prints one line per configuration: median img/s over the timed steps. --profile 1 adds one
 // step under LibTorch's profiler and prints where its time goes: self time per operator (time in
 // the operator minus the operators it called), the top 15 (--profile N > 1: the top N) and the
 // forward/backward split. Levers measured against their "before": --mkldnn 0 runs ATen's own
 // convolutions instead of oneDNN's; --zero-grad 1 fills the gradients with zeros before each
-// step (Optimizer::zero_grad) instead of dropping them (train::clear_gradients, the trainer's way).
+// step (Optimizer::zero_grad) instead of dropping them (train::clear_gradients, the trainer's way);
+// --torch-adam 1 steps with torch::optim::Adam instead of the trainer's train::FusedAdam;
+// --uncertainty 1 runs the DepthNet's uncertainty heads too (DepthNet::forward), which L_mono
+// does not train (train_mono calls forward_disparity). --ab 1 (Adam) or 2 (uncertainty heads)
+// alternates the default and that lever's "before" step by step and prints both medians and
+// their ratio: on a noisy machine a few-percent lever shows there, not between separate runs.
 #include <torch/torch.h>
 
 #include <ATen/autocast_mode.h>
+
+#include <memory>
 #include <torch/csrc/autograd/profiler_legacy.h>
 
 #include <algorithm>
@@ -23,11 +30,13 @@
 #include <string>
 #include <vector>
 
+#include "fusiondepth/core/check.h"
 #include "fusiondepth/core/runtime.h"
 #include "fusiondepth/geometry/camera.h"
 #include "fusiondepth/losses/photometric.h"
 #include "fusiondepth/nets/depth_net.h"
 #include "fusiondepth/nets/pose_net.h"
+#include "fusiondepth/train/adam.h"
 #include "fusiondepth/train/loop.h"
 
 namespace {
@@ -92,7 +101,8 @@ void print_profile(const torch::autograd::profiler::thread_event_lists& lists, d
 }  // namespace
 
 int main(int argc, char** argv) {
-  int height = 96, width = 320, batch = 4, steps = 8, warmup = 2, threads = 0, profile = 0, bf16 = 0, channels_last = 0, mkldnn = 1, zero_grad = 0;
+  int height = 96, width = 320, batch = 4, steps = 8, warmup = 2, threads = 0, profile = 0, bf16 = 0, channels_last = 0, mkldnn = 1, zero_grad = 0,
+      torch_adam = 0, uncertainty = 0, ab = 0;
   for (int i = 1; i + 1 < argc; i += 2) {
     const std::string k = argv[i];
     const int v = std::atoi(argv[i + 1]);
@@ -107,7 +117,11 @@ int main(int argc, char** argv) {
     else if (k == "--channels-last") channels_last = v;
     else if (k == "--mkldnn") mkldnn = v;
     else if (k == "--zero-grad") zero_grad = v;
+    else if (k == "--torch-adam") torch_adam = v;
+    else if (k == "--uncertainty") uncertainty = v;
+    else if (k == "--ab") ab = v;
   }
+  FD_CHECK_ARG(ab >= 0 && ab <= 2, "--ab must be 0 (off), 1 (Adam) or 2 (uncertainty heads), got ", ab);
   const int n_threads = fd::core::set_num_threads(threads);
   at::globalContext().setUserEnabledMkldnn(mkldnn != 0);
   torch::manual_seed(0);
@@ -115,7 +129,8 @@ int main(int argc, char** argv) {
   fd::nets::PoseNet pose{fd::nets::PoseNetOptions{}};
   std::vector<torch::Tensor> params = depth->parameters();
   for (auto& p : pose->parameters()) params.push_back(p);
-  torch::optim::Adam optimizer(params, torch::optim::AdamOptions(1e-4));
+  // The trainer's FusedAdam; --torch-adam 1 steps it with LibTorch's Adam::step (the same state).
+  fd::train::FusedAdam optimizer(params, torch::optim::AdamOptions(1e-4));
   auto K = fd::geometry::monodepth2_kitti_intrinsics(width, height).unsqueeze(0).expand({batch, 4, 4}).contiguous();
   auto inv_K = torch::linalg::inv(K);
   std::vector<torch::Tensor> images;
@@ -126,7 +141,7 @@ int main(int argc, char** argv) {
     }
     for (auto& im : images) im = im.contiguous(torch::MemoryFormat::ChannelsLast);
   }
-  std::vector<double> times;
+  std::vector<double> times, before_times;  // --ab: the default's steps, the lever's "before" steps
   const int profiled = profile != 0 ? 1 : 0;
   for (int s = 0; s < warmup + steps + profiled; ++s) {
     const bool profiling = s == warmup + steps;
@@ -134,6 +149,10 @@ int main(int argc, char** argv) {
       torch::autograd::profiler::enableProfilerLegacy(
           torch::profiler::impl::ProfilerConfig(torch::profiler::impl::ProfilerState::CPU));
     }
+    // --ab: every other step runs the lever's "before", so that both see the same machine state.
+    const bool before = ab != 0 && s % 2 == 1 && !profiling;
+    const bool use_torch_adam = torch_adam != 0 || (before && ab == 1);
+    const bool use_uncertainty = uncertainty != 0 || (before && ab == 2);
     const auto t0 = std::chrono::steady_clock::now();
     if (zero_grad) {
       optimizer.zero_grad();  // the gradients filled with zeros (the "before" of that lever)
@@ -144,7 +163,7 @@ int main(int argc, char** argv) {
       at::autocast::set_cpu_enabled(true);
       at::autocast::set_autocast_cpu_dtype(at::kBFloat16);
     }
-    auto out = depth->forward(images[0]);
+    auto out = use_uncertainty ? depth->forward(images[0]) : depth->forward_disparity(images[0]);
     fd::losses::MonoLossInputs in;
     in.target = images[0];
     in.sources = {images[1], images[2]};
@@ -160,13 +179,28 @@ int main(int argc, char** argv) {
     auto loss = fd::losses::mono_loss(in, {}).total;
     if (bf16) at::autocast::clear_cache();
     loss.backward();
-    optimizer.step();
+    if (use_torch_adam) {
+      optimizer.torch::optim::Adam::step();  // LibTorch's step on the same state
+    } else {
+      optimizer.step();
+    }
     const double dt = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     if (profiling) {
       print_profile(torch::autograd::profiler::disableProfilerLegacy(), dt * 1e3, profile > 1 ? profile : 15);
     } else if (s >= warmup) {
-      times.push_back(dt);
+      (before ? before_times : times).push_back(dt);
     }
+  }
+  if (ab != 0) {
+    // Paired steps (s, s+1): the ratio per pair, and the ratio of the medians.
+    std::vector<double> ratios;
+    for (size_t i = 0; i < std::min(times.size(), before_times.size()); ++i) ratios.push_back(before_times[i] / times[i]);
+    std::printf("A/B %s, %dx%d batch %d: default %.1f ms, before %.1f ms per step (medians of %zu and %zu "
+                "alternating steps): before / default %.3f (median of the paired ratios %.3f)\n",
+                ab == 1 ? "FusedAdam vs LibTorch's Adam" : "no uncertainty heads vs uncertainty heads run",
+                height, width, batch, 1e3 * median(times), 1e3 * median(before_times), times.size(),
+                before_times.size(), median(before_times) / median(times), median(ratios));
+    return 0;
   }
   const double ips = batch / median(times);
   // ~107 GFLOP of convolution per 192x640 image for this step (REFERENCE.md), scaled by pixels.
@@ -177,6 +211,8 @@ int main(int argc, char** argv) {
   if (channels_last) label += " channels-last";
   if (zero_grad) label += " zero_grad";
   if (!mkldnn) label += " no-mkldnn";
+  if (torch_adam) label += " torch-adam";
+  if (uncertainty) label += " uncertainty-heads";
   std::printf("cpp train step %dx%d batch %d threads %d%s%s: %.3f img/s (median of %d steps), "
               "%.1f GFLOP/s achieved, sgemm peak %.1f GFLOP/s (%.0f %%)\n",
               height, width, batch, n_threads, bf16 ? " bf16" : "", label.c_str(), ips, steps, ips * gflop_per_image, peak,

@@ -4,8 +4,18 @@ same LibTorch 1.13), for scripts/bench.sh to compare with bench_train_step in th
 
 ResNet-18 depth encoder + Monodepth2 decoder (4 scales), separate ResNet-18 PoseNet on stacked
 frame pairs, frames {0,-1,+1}, full-resolution photometric loss (0.85 SSIM + 0.15 L1) with
-per-pixel minimum and auto-masking, edge-aware smoothness, Adam. Written for this benchmark
-from Monodepth2's published description; prints the median img/s.
+per-pixel minimum and auto-masking, edge-aware smoothness, Adam; prints the median img/s.
+Written for this benchmark (no Monodepth2 code), in two variants:
+
+  --variant monodepth2 (default): the step as Monodepth2's trainer computes it (trainer.py
+      generate_images_pred / compute_losses, layers.py, networks/): the identity reprojection
+      loss, with its tie-breaking noise, once per scale; BackprojectDepth (K^-1 pix for every
+      warp, homogeneous 4-row points) and Project3D (K T, [B,3,4] x [B,4,HW], normalisation by
+      W-1, H-1); a pose decoder with 6 x 2 outputs of which frame 0 is used, and
+      transformation_from_parameters; no uncertainty heads (Monodepth2 has none); the per-scale
+      images for the smoothness term come from the data loader, outside the step.
+  --variant lean: what this script computed before (identity loss once per batch, 3x3 + t
+      projection, the decoder's uncertainty heads run and left unused, 6 pose outputs).
 
   /usr/bin/python3 bench/monodepth2_step.py --height 96 --width 320 --batch 4 --steps 8
 """
@@ -42,8 +52,9 @@ def conv_block(cin, cout):
 
 
 class DepthDecoder(nn.Module):
-    def __init__(self, enc=(64, 64, 128, 256, 512), dec=(16, 32, 64, 128, 256)):
+    def __init__(self, enc=(64, 64, 128, 256, 512), dec=(16, 32, 64, 128, 256), uncertainty=True):
         super().__init__()
+        self.uncertainty = uncertainty
         self.up0 = nn.ModuleList()
         self.up1 = nn.ModuleList()
         for i in range(4, -1, -1):
@@ -52,7 +63,8 @@ class DepthDecoder(nn.Module):
             cin = dec[i] + (enc[i - 1] if i > 0 else 0)
             self.up1.append(conv_block(cin, dec[i]))
         self.disp = nn.ModuleList([nn.Sequential(nn.ReflectionPad2d(1), nn.Conv2d(dec[s], 1, 3)) for s in range(4)])
-        self.unc = nn.ModuleList([nn.Sequential(nn.ReflectionPad2d(1), nn.Conv2d(dec[s], 1, 3)) for s in range(4)])
+        if uncertainty:
+            self.unc = nn.ModuleList([nn.Sequential(nn.ReflectionPad2d(1), nn.Conv2d(dec[s], 1, 3)) for s in range(4)])
 
     def forward(self, feats):
         x = feats[-1]
@@ -64,24 +76,69 @@ class DepthDecoder(nn.Module):
             x = self.up1[k](x)
             if i < 4:
                 disps[i] = torch.sigmoid(self.disp[i](x))
-                self.unc[i](x)
+                if self.uncertainty:
+                    self.unc[i](x)
         return [disps[s] for s in range(4)]
 
 
 class PoseDecoder(nn.Module):
-    def __init__(self):
+    def __init__(self, frames=1):
         super().__init__()
+        self.frames = frames
         self.squeeze = nn.Conv2d(512, 256, 1)
         self.p0 = nn.Conv2d(256, 256, 3, 1, 1)
         self.p1 = nn.Conv2d(256, 256, 3, 1, 1)
-        self.p2 = nn.Conv2d(256, 6, 1)
+        self.p2 = nn.Conv2d(256, 6 * frames, 1)
 
     def forward(self, f):
         x = F.relu(self.squeeze(f))
         x = F.relu(self.p0(x))
         x = F.relu(self.p1(x))
         x = self.p2(x).mean(3).mean(2) * 0.01
-        return x[:, :3], x[:, 3:]
+        if self.frames == 1:
+            return x[:, :3], x[:, 3:]
+        x = x.view(-1, self.frames, 1, 6)  # Monodepth2: [B, frames, 1, 6], frame 0 is used
+        return x[..., :3], x[..., 3:]
+
+
+def md2_rotation(vec):
+    """[B,1,3] axis-angle -> [B,4,4] rotation, built entry by entry as Monodepth2's layers.py."""
+    angle = torch.norm(vec, 2, 2, True)
+    axis = vec / (angle + 1e-7)
+    ca, sa = torch.cos(angle), torch.sin(angle)
+    C = 1 - ca
+    x, y, z = axis[..., 0].unsqueeze(1), axis[..., 1].unsqueeze(1), axis[..., 2].unsqueeze(1)
+    xs, ys, zs = x * sa, y * sa, z * sa
+    xC, yC, zC = x * C, y * C, z * C
+    xyC, yzC, zxC = x * yC, y * zC, z * xC
+    rot = torch.zeros((vec.shape[0], 4, 4))
+    rot[:, 0, 0] = torch.squeeze(x * xC + ca)
+    rot[:, 0, 1] = torch.squeeze(xyC - zs)
+    rot[:, 0, 2] = torch.squeeze(zxC + ys)
+    rot[:, 1, 0] = torch.squeeze(xyC + zs)
+    rot[:, 1, 1] = torch.squeeze(y * yC + ca)
+    rot[:, 1, 2] = torch.squeeze(yzC - xs)
+    rot[:, 2, 0] = torch.squeeze(zxC - ys)
+    rot[:, 2, 1] = torch.squeeze(yzC + xs)
+    rot[:, 2, 2] = torch.squeeze(z * zC + ca)
+    rot[:, 3, 3] = 1
+    return rot
+
+
+def md2_pose(axisangle, translation, invert):
+    """Monodepth2's transformation_from_parameters: [B,1,3] x 2 -> [B,4,4]."""
+    R = md2_rotation(axisangle)
+    t = translation.clone()
+    if invert:
+        R = R.transpose(1, 2)
+        t = t * -1
+    T = torch.zeros(t.shape[0], 4, 4)
+    T[:, 0, 0] = 1
+    T[:, 1, 1] = 1
+    T[:, 2, 2] = 1
+    T[:, 3, 3] = 1
+    T[:, :3, 3, None] = t.contiguous().view(-1, 3, 1)
+    return R @ T if invert else T @ R
 
 
 def rot_from_axisangle(v):
@@ -138,20 +195,25 @@ def main():
     p.add_argument("--steps", type=int, default=8)
     p.add_argument("--warmup", type=int, default=2)
     p.add_argument("--threads", type=int, default=0)
+    p.add_argument("--variant", choices=["monodepth2", "lean"], default="monodepth2")
     a = p.parse_args()
     import os
     torch.set_num_threads(a.threads or len(os.sched_getaffinity(0)))
     torch.manual_seed(0)
     h, w, b = a.height, a.width, a.batch
-    enc, dec = Encoder(), DepthDecoder()
-    penc, pdec = Encoder(2), PoseDecoder()
+    md2 = a.variant == "monodepth2"
+    enc, dec = Encoder(), DepthDecoder(uncertainty=not md2)
+    penc, pdec = Encoder(2), PoseDecoder(frames=2 if md2 else 1)
     params = list(enc.parameters()) + list(dec.parameters()) + list(penc.parameters()) + list(pdec.parameters())
     opt = torch.optim.Adam(params, 1e-4)
     K = torch.tensor([[0.58 * w, 0, 0.5 * w, 0], [0, 1.92 * h, 0.5 * h, 0], [0, 0, 1, 0], [0, 0, 0, 1.0]]).expand(b, 4, 4)
     inv_K = torch.inverse(K)
     imgs = [torch.rand(b, 3, h, w) for _ in range(3)]
+    # Monodepth2's data loader provides the target at every scale (for the smoothness term).
+    scaled = [imgs[0]] + [F.interpolate(imgs[0], [h // 2 ** s, w // 2 ** s], mode="area") for s in range(1, 4)]
     ys, xs = torch.meshgrid(torch.arange(h, dtype=torch.float32), torch.arange(w, dtype=torch.float32), indexing="ij")
     pix = torch.stack([xs.flatten(), ys.flatten(), torch.ones(h * w)], 0).unsqueeze(0).expand(b, 3, h * w)
+    ones = torch.ones(b, 1, h * w)
     times = []
     for step in range(a.warmup + a.steps):
         t0 = time.perf_counter()
@@ -161,34 +223,49 @@ def main():
         for f, src in ((-1, imgs[1]), (1, imgs[2])):
             pair = torch.cat([src, imgs[0]], 1) if f < 0 else torch.cat([imgs[0], src], 1)
             aa, t = pdec(penc(pair)[-1])
-            poses[f] = pose_matrix(aa, t, f < 0)
-        identity = torch.cat([photometric(imgs[1], imgs[0]), photometric(imgs[2], imgs[0])], 1)
-        identity = identity + torch.randn_like(identity) * 1e-5
+            poses[f] = md2_pose(aa[:, 0], t[:, 0], f < 0) if md2 else pose_matrix(aa, t, f < 0)
+        if not md2:
+            identity = torch.cat([photometric(imgs[1], imgs[0]), photometric(imgs[2], imgs[0])], 1)
+            identity = identity + torch.randn_like(identity) * 1e-5
         total = 0
         for s in range(4):
             d = F.interpolate(disps[s], [h, w], mode="bilinear", align_corners=False)
             depth = 1 / (0.01 + (10 - 0.01) * d)
-            cam = (inv_K[:, :3, :3] @ pix) * depth.view(b, 1, -1)
             errs = []
-            for f, src in ((-1, imgs[1]), (1, imgs[2])):
-                P = (K @ poses[f])[:, :3]
-                q = P[:, :, :3] @ cam + P[:, :, 3:]
-                xy = q[:, :2] / (q[:, 2:3] + 1e-7)
-                xy = xy.view(b, 2, h, w).permute(0, 2, 3, 1)
-                grid = torch.stack([(2 * xy[..., 0] + 1) / w - 1, (2 * xy[..., 1] + 1) / h - 1], -1)
-                warped = F.grid_sample(src, grid, padding_mode="border", align_corners=False)
-                errs.append(photometric(warped, imgs[0]))
+            if md2:
+                # BackprojectDepth and Project3D, for every warp.
+                for f, src in ((-1, imgs[1]), (1, imgs[2])):
+                    cam = torch.cat([depth.view(b, 1, -1) * (inv_K[:, :3, :3] @ pix), ones], 1)
+                    q = (K @ poses[f])[:, :3, :] @ cam
+                    xy = (q[:, :2, :] / (q[:, 2, :].unsqueeze(1) + 1e-7)).view(b, 2, h, w).permute(0, 2, 3, 1)
+                    xy[..., 0] /= w - 1
+                    xy[..., 1] /= h - 1
+                    warped = F.grid_sample(src, (xy - 0.5) * 2, padding_mode="border", align_corners=False)
+                    errs.append(photometric(warped, imgs[0]))
+                identity = torch.cat([photometric(imgs[1], imgs[0]), photometric(imgs[2], imgs[0])], 1)
+                identity = identity + torch.randn(identity.shape) * 1e-5
+            else:
+                cam = (inv_K[:, :3, :3] @ pix) * depth.view(b, 1, -1)
+                for f, src in ((-1, imgs[1]), (1, imgs[2])):
+                    P = (K @ poses[f])[:, :3]
+                    q = P[:, :, :3] @ cam + P[:, :, 3:]
+                    xy = q[:, :2] / (q[:, 2:3] + 1e-7)
+                    xy = xy.view(b, 2, h, w).permute(0, 2, 3, 1)
+                    grid = torch.stack([(2 * xy[..., 0] + 1) / w - 1, (2 * xy[..., 1] + 1) / h - 1], -1)
+                    warped = F.grid_sample(src, grid, padding_mode="border", align_corners=False)
+                    errs.append(photometric(warped, imgs[0]))
             loss = torch.cat([identity, torch.cat(errs, 1)], 1).min(1)[0].mean()
-            img_s = F.avg_pool2d(imgs[0], 2 ** s) if s > 0 else imgs[0]
-            nd = disps[s] / (disps[s].mean((2, 3), True) + 1e-7)
+            img_s = scaled[s] if md2 else (F.avg_pool2d(imgs[0], 2 ** s) if s > 0 else imgs[0])
+            mean = disps[s].mean(2, True).mean(3, True) if md2 else disps[s].mean((2, 3), True)
+            nd = disps[s] / (mean + 1e-7)
             total = total + loss + 1e-3 / 2 ** s * smooth(nd, img_s)
         (total / 4).backward()
         opt.step()
         if step >= a.warmup:
             times.append(time.perf_counter() - t0)
     times.sort()
-    print("python train step %dx%d batch %d threads %d: %.3f img/s (median of %d steps)"
-          % (h, w, b, torch.get_num_threads(), b / times[len(times) // 2], a.steps))
+    print("python train step %dx%d batch %d threads %d (%s): %.3f img/s (median of %d steps)"
+          % (h, w, b, torch.get_num_threads(), a.variant, b / times[len(times) // 2], a.steps))
 
 
 if __name__ == "__main__":

@@ -24,7 +24,9 @@ build/bench/bench_loader --benchmark_repetitions=$reps --benchmark_report_aggreg
 echo "== photometric error forward + backward: fused CPU kernel against the tensor-op composition"
 build/bench/bench_photometric --benchmark_repetitions=$reps --benchmark_report_aggregates_only=true
 
-echo "== PoseNet stem convolution forward + backward: two three-channel convolutions against one six-channel"
+echo "== operators the library computes its own way, against what they replace: PoseNet stem convolution"
+echo "   (two three-channel against one six-channel), the mono loss's eight warps (warp_rays + fused"
+echo "   warp_grid against warp_to_target per warp), one Adam step (FusedAdam against torch::optim::Adam)"
 build/bench/bench_ops --benchmark_repetitions=$reps --benchmark_report_aggregates_only=true
 
 # Monodepth2's training step: C++ (this library) against the Python reference on the same
@@ -37,26 +39,35 @@ fi
 tcmalloc=$(ls /usr/lib/x86_64-linux-gnu/libtcmalloc_minimal.so.4)
 steps=8
 [ $quick -eq 1 ] && steps=3
-# C++ rows: the fused photometric kernel (default), the tensor-op composition it replaced
-# (FUSIONDEPTH_PHOTOMETRIC=composite: the "before" of that lever), and bf16 autocast (an option).
+# Python rows: Monodepth2's step as its trainer computes it (the target's reference) and the
+# leaner variant this script computed before (identity loss once, no per-warp K^-1 products).
+# C++ rows: the default, the "before" of two levers that have a switch (the tensor-op composition
+# of the photometric error, zero-filled gradients), and bf16 autocast (an option); two levers of a
+# few percent are timed step by step against their "before" in one process (--ab: FusedAdam
+# against LibTorch's Adam, the uncertainty heads skipped against run).
 rate() { echo "$1" | sed -E 's/.*: ([0-9.]+) img\/s.*/\1/'; }
 for cfg in "96 320 4" "192 640 2"; do
   set -- $cfg
   args=(--height "$1" --width "$2" --batch "$3" --steps $steps)
-  py=$(LD_PRELOAD="$tcmalloc" /usr/bin/python3 bench/monodepth2_step.py "${args[@]}")
+  py=$(LD_PRELOAD="$tcmalloc" /usr/bin/python3 bench/monodepth2_step.py "${args[@]}" --variant monodepth2)
+  lean=$(LD_PRELOAD="$tcmalloc" /usr/bin/python3 bench/monodepth2_step.py "${args[@]}" --variant lean)
   composite=$(FUSIONDEPTH_PHOTOMETRIC=composite build/bench/bench_train_step "${args[@]}")
   zero=$(build/bench/bench_train_step "${args[@]}" --zero-grad 1)
   cpp=$(build/bench/bench_train_step "${args[@]}")
   bf16=$(build/bench/bench_train_step "${args[@]}" --bf16 1)
   echo "$py"
+  echo "$lean"
   echo "$composite  [photometric: tensor-op composition]"
-  echo "$zero  [photometric: fused kernel; gradients zero-filled]"
-  echo "$cpp  [photometric: fused kernel; gradients dropped (default)]"
-  echo "$bf16  [photometric: fused kernel]"
-  p=$(rate "$py")
-  awk -v c="$(rate "$cpp")" -v o="$(rate "$composite")" -v z="$(rate "$zero")" -v b="$(rate "$bf16")" -v p="$p" -v s="$1x$2" 'BEGIN {
-    printf "ratio C++/Python at %s: %.2fx float32 (target >= 1.5x), %.2fx bf16 autocast; fused photometric kernel %.2fx the composition; dropped gradients %.2fx zero-filled\n",
-           s, c / p, b / p, c / o, c / z }'
+  echo "$zero  [gradients zero-filled]"
+  echo "$cpp  [default]"
+  echo "$bf16"
+  ab_args=(--height "$1" --width "$2" --batch "$3" --steps $((2 * steps)))
+  build/bench/bench_train_step "${ab_args[@]}" --ab 1
+  build/bench/bench_train_step "${ab_args[@]}" --ab 2
+  awk -v c="$(rate "$cpp")" -v o="$(rate "$composite")" -v z="$(rate "$zero")" \
+      -v b="$(rate "$bf16")" -v p="$(rate "$py")" -v l="$(rate "$lean")" -v s="$1x$2" 'BEGIN {
+    printf "ratio C++/Python at %s: %.2fx float32 against Monodepth2'"'"'s step (target >= 1.5x), %.2fx against the lean variant; %.2fx bf16 autocast\n", s, c / p, c / l, b / p
+    printf "levers at %s (default / before): fused photometric %.2fx, dropped gradients %.2fx\n", s, c / o, c / z }'
 done
 
 echo "== where the training step's time goes (LibTorch profiler, self time per operator)"

@@ -97,6 +97,12 @@ MonoLossResult mono_loss(const MonoLossInputs& in, const MonoLossOptions& option
     // The noise comes from the CPU generator (checkpointed for exact resume) on every device.
     identity = identity + torch::randn(identity.sizes(), torch::kFloat32).to(identity.options()) * 1e-5;
   }
+  // The depth-independent part of each source's warp, once for all scales.
+  std::vector<geometry::WarpRays> rays;
+  for (size_t k = 0; k < in.sources.size(); ++k) {
+    rays.push_back(geometry::warp_rays(in.inv_K, in.K, in.src_from_tgt[k], h, w, in.sources[k].size(2),
+                                       in.sources[k].size(3)));
+  }
   torch::Tensor total = torch::zeros({}, in.target.options());
   for (size_t s = 0; s < in.disp.size(); ++s) {
     auto disp = in.disp[s];
@@ -109,9 +115,9 @@ MonoLossResult mono_loss(const MonoLossInputs& in, const MonoLossOptions& option
     auto depth = nets::disp_to_depth(disp_full, options.min_depth, options.max_depth);
     std::vector<torch::Tensor> errors;
     for (size_t k = 0; k < in.sources.size(); ++k) {
-      auto warp = geometry::warp_to_target(in.sources[k], depth, in.inv_K, in.K, in.src_from_tgt[k], "border");
-      errors.push_back(photometric_error(warp.image, in.target, options.alpha));
-      if (s == 0) result.warped.push_back(warp.image.detach());
+      auto warped = geometry::warp_with_rays(in.sources[k], depth, rays[k]);
+      errors.push_back(photometric_error(warped, in.target, options.alpha));
+      if (s == 0) result.warped.push_back(warped.detach());
     }
     auto reprojection = torch::cat(errors, 1);
     torch::Tensor to_optimise;

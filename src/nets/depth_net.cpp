@@ -67,11 +67,12 @@ class DepthDecoderImpl : public torch::nn::Module {
     for (auto& head : uncertainty_heads_) head->bias.fill_(log_var);
   }
 
-  DepthNetOutput forward(const std::vector<torch::Tensor>& features) {
+  DepthNetOutput forward(const std::vector<torch::Tensor>& features, bool with_uncertainty) {
     TORCH_CHECK(features.size() == 5, "DepthDecoder: expected 5 features, got ", features.size());
     DepthNetOutput out;
     out.disp.resize(num_scales_);
-    if (!uncertainty_heads_.empty()) out.log_var.resize(num_scales_);
+    with_uncertainty = with_uncertainty && !uncertainty_heads_.empty();
+    if (with_uncertainty) out.log_var.resize(num_scales_);
     auto x = features[4];
     for (int i = 4; i >= 0; --i) {
       x = upconv0_[i]->forward(x);
@@ -90,7 +91,7 @@ class DepthDecoderImpl : public torch::nn::Module {
       torch::elu_(x);
       if (i < num_scales_) {
         out.disp[i] = torch::sigmoid(disp_heads_[i]->forward(x));
-        if (!uncertainty_heads_.empty()) out.log_var[i] = uncertainty_heads_[i]->forward(x);
+        if (with_uncertainty) out.log_var[i] = uncertainty_heads_[i]->forward(x);
       }
     }
     return out;
@@ -117,14 +118,18 @@ DepthNetImpl::DepthNetImpl(const DepthNetOptions& options) : options_(options) {
   if (!options_.weights.empty()) load_resnet_weights(encoder_, options_.weights);
 }
 
-DepthNetOutput DepthNetImpl::forward(const torch::Tensor& image) {
+DepthNetOutput DepthNetImpl::forward(const torch::Tensor& image) { return run(image, true); }
+
+DepthNetOutput DepthNetImpl::forward_disparity(const torch::Tensor& image) { return run(image, false); }
+
+DepthNetOutput DepthNetImpl::run(const torch::Tensor& image, bool with_uncertainty) {
   TORCH_CHECK(image.dim() == 4 && image.size(1) == 3, "DepthNet: image must be [B,3,H,W], got ",
               image.sizes());
   TORCH_CHECK(image.size(2) % 32 == 0 && image.size(3) % 32 == 0 && image.size(2) >= 64 &&
                   image.size(3) >= 64,
               "DepthNet: image height and width must be multiples of 32, at least 64, got ",
               image.sizes());
-  return decoder_->forward(encoder_->forward(image));
+  return decoder_->forward(encoder_->forward(image), with_uncertainty);
 }
 
 torch::Tensor disp_to_inv_depth(const torch::Tensor& disp, double min_depth, double max_depth) {

@@ -21,6 +21,7 @@
 #include "fusiondepth/core/signals.h"
 #include "fusiondepth/data/loader.h"
 #include "fusiondepth/io/text.h"
+#include "fusiondepth/train/adam.h"
 #include "fusiondepth/train/distributed.h"
 
 namespace fd::train {
@@ -174,7 +175,7 @@ TrainResult run_training(TrainLoop& loop) {
     FD_CHECK_ARG(val_loader->batches_per_epoch() > 0, loop.name, ": the validation set is empty");
   }
 
-  torch::optim::Adam optimizer(loop.parameters, torch::optim::AdamOptions(o.lr).betas({0.9, 0.999}));
+  FusedAdam optimizer(loop.parameters, torch::optim::AdamOptions(o.lr).betas({0.9, 0.999}));
   TrainState state;
   if (loop.rng) state.augment_rng = loop.rng->state();
   const std::string last = (out_dir / "last.pt").string();

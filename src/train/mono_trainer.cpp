@@ -140,7 +140,7 @@ TrainResult train_mono(const MonoTrainerOptions& o) {
     losses::MonoLossInputs inputs;
     {
       AutocastGuard autocast(o.train.autocast == "bf16", device);
-      disp = depth->forward(aug.inputs[aug.batch.slot(0)]).disp;
+      disp = depth->forward_disparity(aug.inputs[aug.batch.slot(0)]).disp;  // L_mono trains no uncertainty
       for (auto& d : disp) d = d.to(torch::kFloat32);
       inputs = mono_loss_inputs(aug, sources, disp, o.pose.source, pose ? pose.get() : nullptr);
     }

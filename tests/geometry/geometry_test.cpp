@@ -165,5 +165,78 @@ TEST(Projection, FrontoParallelPlaneShiftsByDisparity) {
   EXPECT_NEAR(out.image[0][0][3][5].item<float>(), 5 + shift, 1e-4);
 }
 
+TEST(Projection, WarpWithRaysEqualsWarpToTargetInValueAndGradients) {
+  // A source at another resolution than the target (its own intrinsics), a general pose, and
+  // depths that send some pixels past the border: the image and the gradients in depth and in
+  // the pose's parameters agree with warp_to_target's (float64, so rounding does not hide a
+  // missing term).
+  const int64_t b = 2, h = 12, w = 20, hs = 18, ws = 30;
+  const auto f64 = torch::kFloat64;
+  auto K_tgt = batch_of(make_intrinsics(14, 15, 9.5, 5.5), b).to(f64);
+  auto K_src = batch_of(make_intrinsics(21, 22.5, 14.5, 8.5), b).to(f64);
+  auto inv_K = torch::linalg::inv(K_tgt);
+  torch::manual_seed(3);
+  auto source = torch::rand({b, 3, hs, ws}, f64);
+  auto axis_angle = (0.05 * torch::randn({b, 3}, f64)).requires_grad_();
+  auto translation = torch::tensor({{0.3, -0.1, 0.5}, {-0.4, 0.2, -0.3}}, f64).requires_grad_();
+  auto depth = (1.5 + 8 * torch::rand({b, 1, h, w}, f64)).requires_grad_();
+  auto weights = torch::rand({b, 3, h, w}, f64);
+  auto run = [&](bool with_rays) {
+    auto pose = pose_from_axis_angle(axis_angle, translation, true);
+    auto image = with_rays ? warp_with_rays(source, depth, warp_rays(inv_K, K_src, pose, h, w, hs, ws))
+                           : warp_to_target(source, depth, inv_K, K_src, pose, "border").image;
+    auto grads = torch::autograd::grad({(image * weights).sum()}, {depth, axis_angle, translation});
+    return std::make_pair(image.detach(), grads);
+  };
+  auto [expected, expected_grads] = run(false);
+  auto [actual, actual_grads] = run(true);
+  // Some pixels leave the source (border padding in both), most do not.
+  const auto px = project(backproject(depth.detach(), inv_K), K_src,
+                          pose_from_axis_angle(axis_angle.detach(), translation.detach(), true), h, w)
+                      .pixels.select(-1, 0);
+  const double outside = ((px < -0.5) | (px > ws - 0.5)).to(f64).mean().item<double>();
+  EXPECT_GT(outside, 0.0);
+  EXPECT_LT(outside, 0.5);
+  EXPECT_TRUE(torch::allclose(actual, expected, 1e-9, 1e-9)) << (actual - expected).abs().max();
+  for (size_t i = 0; i < 3; ++i) {
+    EXPECT_TRUE(torch::allclose(actual_grads[i], expected_grads[i], 1e-7, 1e-9))
+        << "gradient " << i << ": " << (actual_grads[i] - expected_grads[i]).abs().max();
+  }
+  EXPECT_GT(actual_grads[1].abs().sum().item<double>(), 0.0);
+}
+
+TEST(Projection, FusedWarpGridEqualsTheCompositionInValueAndGradients) {
+  // warp_grid's CPU kernel against warp_grid_composite, in float32 and float64, with every
+  // input requiring a gradient, with none but the depth, and on more pixels than one task's
+  // chunk (8192) with a ragged last chunk.
+  for (auto dtype : {torch::kFloat64, torch::kFloat32}) {
+    for (bool pose_grad : {true, false}) {
+      const int64_t b = 2, h = 70, w = 150;
+      torch::manual_seed(5);
+      auto K = batch_of(make_intrinsics(90, 95, 74.5, 34.5), b).to(dtype);
+      auto axis_angle = (0.05 * torch::randn({b, 3}, dtype)).requires_grad_(pose_grad);
+      auto translation = (0.3 * torch::randn({b, 3}, dtype)).requires_grad_(pose_grad);
+      auto depth = (2 + 20 * torch::rand({b, 1, h, w}, dtype)).requires_grad_();
+      auto weights = torch::randn({b, h, w, 2}, dtype);
+      auto run = [&](bool fused) {
+        auto rays = warp_rays(torch::linalg::inv(K), K, pose_from_axis_angle(axis_angle, translation), h, w, h, w);
+        auto grid = fused ? warp_grid(depth, rays) : warp_grid_composite(depth, rays);
+        std::vector<torch::Tensor> inputs = {depth};
+        if (pose_grad) inputs.insert(inputs.end(), {axis_angle, translation});
+        return std::make_pair(grid.detach(), torch::autograd::grad({(grid * weights).sum()}, inputs));
+      };
+      auto [expected, expected_grads] = run(false);
+      auto [actual, actual_grads] = run(true);
+      const double tol = dtype == torch::kFloat64 ? 1e-10 : 1e-4;
+      EXPECT_TRUE(torch::allclose(actual, expected, tol, tol)) << (actual - expected).abs().max();
+      for (size_t i = 0; i < expected_grads.size(); ++i) {
+        EXPECT_TRUE(torch::allclose(actual_grads[i], expected_grads[i], tol, tol))
+            << dtype << " pose_grad " << pose_grad << " gradient " << i << ": "
+            << (actual_grads[i] - expected_grads[i]).abs().max();
+      }
+    }
+  }
+}
+
 }  // namespace
 }  // namespace fd::geometry

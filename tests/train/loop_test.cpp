@@ -5,9 +5,11 @@
 #include <cmath>
 #include <csignal>
 #include <filesystem>
+#include <sstream>
 
 #include "fusiondepth/core/signals.h"
 #include "fusiondepth/io/text.h"
+#include "fusiondepth/train/adam.h"
 #include "fusiondepth/train/loop.h"
 #include "test_utils.h"
 
@@ -202,6 +204,78 @@ TEST(TrainLoop, RejectsATrainingSetSmallerThanOneBatch) {
   loop.parameters = net.parameters();
   loop.step = [&](const data::Batch&, bool) { return StepOutput{torch::zeros({}, torch::requires_grad()), {}}; };
   EXPECT_NE(error_of([&] { run_training(loop); }).find("smaller than one batch"), std::string::npos);
+}
+
+// Parameters of assorted sizes (one larger than a task's grain, one that gets no gradient) and
+// gradients that change from step to step.
+std::vector<torch::Tensor> adam_params(torch::ScalarType dtype) {
+  torch::manual_seed(11);
+  return {torch::randn({70000}, dtype).requires_grad_(), torch::randn({3, 5}, dtype).requires_grad_(),
+          torch::randn({7}, dtype).requires_grad_(), torch::randn({2}, dtype).requires_grad_()};
+}
+
+void adam_steps(torch::optim::Optimizer& optimizer, const std::vector<torch::Tensor>& params, int first, int steps) {
+  for (int s = first; s < first + steps; ++s) {
+    for (size_t i = 0; i + 1 < params.size(); ++i) {  // the last parameter gets no gradient
+      torch::manual_seed(100 + s * 10 + static_cast<int>(i));
+      params[i].mutable_grad() = torch::randn_like(params[i]) * static_cast<double>(i + 1) + 0.1 * s;
+    }
+    optimizer.step();
+  }
+}
+
+TEST(FusedAdam, MatchesLibTorchsAdamAndItsCheckpoints) {
+  for (double weight_decay : {0.0, 0.01}) {
+    const auto options = torch::optim::AdamOptions(3e-3).betas({0.9, 0.999}).weight_decay(weight_decay);
+    auto expected = adam_params(torch::kFloat32), actual = adam_params(torch::kFloat32);
+    torch::optim::Adam reference(expected, options);
+    FusedAdam fused(actual, options);
+    adam_steps(reference, expected, 0, 5);
+    adam_steps(fused, actual, 0, 5);
+    for (size_t i = 0; i < expected.size(); ++i) {
+      EXPECT_TRUE(torch::allclose(actual[i], expected[i], 1e-6, 1e-7))
+          << "parameter " << i << ", weight decay " << weight_decay << ": "
+          << (actual[i] - expected[i]).abs().max().item<float>();
+    }
+    // The parameters moved by more than the tolerance, and the one without gradient not at all.
+    EXPECT_GT((actual[0] - adam_params(torch::kFloat32)[0]).abs().max().item<float>(), 1e-3);
+    EXPECT_TRUE(torch::equal(actual[3], adam_params(torch::kFloat32)[3]));
+    // Its state is Adam's: saved by one, loaded by the other, both continue alike.
+    torch::serialize::OutputArchive archive;
+    fused.save(archive);
+    std::ostringstream bytes;
+    archive.save_to(bytes);
+    auto continued = actual;
+    for (auto& p : continued) p = p.detach().clone().requires_grad_();
+    torch::optim::Adam loaded(continued, options);
+    torch::serialize::InputArchive in;
+    std::istringstream read(bytes.str());
+    in.load_from(read);
+    loaded.load(in);
+    adam_steps(loaded, continued, 5, 3);
+    adam_steps(fused, actual, 5, 3);
+    adam_steps(reference, expected, 5, 3);
+    for (size_t i = 0; i < expected.size(); ++i) {
+      EXPECT_TRUE(torch::allclose(actual[i], continued[i], 1e-6, 1e-7)) << "after load, parameter " << i;
+      EXPECT_TRUE(torch::allclose(actual[i], expected[i], 1e-6, 1e-7)) << "after 8 steps, parameter " << i;
+    }
+  }
+}
+
+TEST(FusedAdam, FallsBackToLibTorchsStepOutsideTheFusedCase) {
+  // float64 parameters and amsgrad take torch::optim::Adam's own step: identical results.
+  for (bool amsgrad : {false, true}) {
+    const auto dtype = amsgrad ? torch::kFloat32 : torch::kFloat64;
+    const auto options = torch::optim::AdamOptions(1e-2).amsgrad(amsgrad);
+    auto expected = adam_params(dtype), actual = adam_params(dtype);
+    torch::optim::Adam reference(expected, options);
+    FusedAdam fused(actual, options);
+    adam_steps(reference, expected, 0, 4);
+    adam_steps(fused, actual, 0, 4);
+    for (size_t i = 0; i < expected.size(); ++i) {
+      EXPECT_TRUE(torch::equal(actual[i], expected[i])) << "amsgrad " << amsgrad << ", parameter " << i;
+    }
+  }
 }
 
 }  // namespace

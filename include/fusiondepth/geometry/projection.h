@@ -44,4 +44,29 @@ WarpResult warp_to_target(const torch::Tensor& source, const torch::Tensor& dept
                           const torch::Tensor& inv_K_tgt, const torch::Tensor& K_src,
                           const torch::Tensor& src_from_tgt, const std::string& padding = "border");
 
+// The depth-independent part of a warp, for warping one source at several depths (Monodepth2's
+// scales): rays = N P_3x3 K_tgt^-1 (u, v, 1) and offset = N (P_t + eps e_z), P = K_src src_from_tgt
+// and N the map from source pixels to grid_sample's [-1,1] (align_corners = false), so that
+// grid(D) = q.xy / q.z with q = rays D + offset: warp_to_target's grid, with its eps, in two
+// element-wise operations per depth instead of two matrix products and the normalisation.
+struct WarpRays {
+  torch::Tensor rays;    // [B,3,H*W]
+  torch::Tensor offset;  // [B,3,1]
+  int64_t height = 0, width = 0;  // target resolution (the depth's)
+};
+WarpRays warp_rays(const torch::Tensor& inv_K_tgt, const torch::Tensor& K_src,
+                   const torch::Tensor& src_from_tgt, int64_t height, int64_t width,
+                   int64_t source_height, int64_t source_width, double eps = 1e-7);
+
+// grid_sample's grid [B,H,W,2] for depth [B,1,H,W]: q.xy / q.z. On CPU in float32/float64 one
+// fused kernel each way (an autograd function); elsewhere, and in warp_grid_composite, the
+// tensor-op composition.
+torch::Tensor warp_grid(const torch::Tensor& depth, const WarpRays& rays);
+torch::Tensor warp_grid_composite(const torch::Tensor& depth, const WarpRays& rays);
+
+// warp_to_target(source, depth, ...).image with rays from warp_rays (border padding, no
+// validity mask): differentiable in depth and, through the rays, in the pose.
+torch::Tensor warp_with_rays(const torch::Tensor& source, const torch::Tensor& depth,
+                             const WarpRays& rays);
+
 }  // namespace fd::geometry

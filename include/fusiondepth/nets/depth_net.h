@@ -39,11 +39,16 @@ class DepthNetImpl : public torch::nn::Module {
 
   // image: [B,3,H,W] in [0,1], H and W multiples of 32, at least 64 (reflection padding at 1/32).
   DepthNetOutput forward(const torch::Tensor& image);
+  // The same without the uncertainty heads (log_var empty): what L_mono trains, without their
+  // convolutions.
+  DepthNetOutput forward_disparity(const torch::Tensor& image);
 
   const DepthNetOptions& options() const { return options_; }
   ResNetEncoder& encoder() { return encoder_; }
 
  private:
+  DepthNetOutput run(const torch::Tensor& image, bool with_uncertainty);
+
   DepthNetOptions options_;
   ResNetEncoder encoder_{nullptr};
   std::shared_ptr<detail::DepthDecoderImpl> decoder_;
