@@ -105,9 +105,10 @@ target_compile_options(fusiondepth PRIVATE -Wall -Wextra -Wno-unused-parameter)
 if(FD_USE_PCH)
   target_precompile_headers(fusiondepth PRIVATE <torch/torch.h>)
 endif()
-# The fused Adam update vectorises its square root only without errno semantics (the one flag
-# that differs, so this file does without the precompiled header).
-set_source_files_properties(src/train/adam.cpp PROPERTIES COMPILE_OPTIONS -fno-math-errno
+# The fused Adam update vectorises its square root only without errno semantics, and its copies
+# per instruction set agree bitwise only without FMA contraction (flags that differ from the
+# precompiled header's, so this file does without it).
+set_source_files_properties(src/train/adam.cpp PROPERTIES COMPILE_OPTIONS "-fno-math-errno;-ffp-contract=off"
                                                           SKIP_PRECOMPILE_HEADERS ON)
 
 # ---------------------------------------------------------------------------------------------

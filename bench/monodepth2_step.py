@@ -5,15 +5,17 @@ same LibTorch 1.13), for scripts/bench.sh to compare with bench_train_step in th
 ResNet-18 depth encoder + Monodepth2 decoder (4 scales), separate ResNet-18 PoseNet on stacked
 frame pairs, frames {0,-1,+1}, full-resolution photometric loss (0.85 SSIM + 0.15 L1) with
 per-pixel minimum and auto-masking, edge-aware smoothness, Adam; prints the median img/s.
-Written for this benchmark (no Monodepth2 code), in two variants:
+Written for this benchmark from Monodepth2's published code (its computation, not its text), in
+two variants:
 
   --variant monodepth2 (default): the step as Monodepth2's trainer computes it (trainer.py
       generate_images_pred / compute_losses, layers.py, networks/): the identity reprojection
       loss, with its tie-breaking noise, once per scale; BackprojectDepth (K^-1 pix for every
       warp, homogeneous 4-row points) and Project3D (K T, [B,3,4] x [B,4,HW], normalisation by
       W-1, H-1); a pose decoder with 6 x 2 outputs of which frame 0 is used, and
-      transformation_from_parameters; no uncertainty heads (Monodepth2 has none); the per-scale
-      images for the smoothness term come from the data loader, outside the step.
+      transformation_from_parameters; no uncertainty heads (Monodepth2 has none), and its
+      decoder's concatenation at scale 0 (of one tensor: a copy); the per-scale images for the
+      smoothness term come from the data loader, outside the step.
   --variant lean: what this script computed before (identity loss once per batch, 3x3 + t
       projection, the decoder's uncertainty heads run and left unused, 6 pose outputs).
 
@@ -73,6 +75,8 @@ class DepthDecoder(nn.Module):
             x = F.interpolate(self.up0[k](x), scale_factor=2, mode="nearest")
             if i > 0:
                 x = torch.cat([x, feats[i - 1]], 1)
+            elif not self.uncertainty:  # the monodepth2 variant: its decoder concatenates [x] alone too
+                x = torch.cat([x], 1)
             x = self.up1[k](x)
             if i < 4:
                 disps[i] = torch.sigmoid(self.disp[i](x))
@@ -101,44 +105,33 @@ class PoseDecoder(nn.Module):
         return x[..., :3], x[..., 3:]
 
 
-def md2_rotation(vec):
-    """[B,1,3] axis-angle -> [B,4,4] rotation, built entry by entry as Monodepth2's layers.py."""
-    angle = torch.norm(vec, 2, 2, True)
-    axis = vec / (angle + 1e-7)
-    ca, sa = torch.cos(angle), torch.sin(angle)
-    C = 1 - ca
-    x, y, z = axis[..., 0].unsqueeze(1), axis[..., 1].unsqueeze(1), axis[..., 2].unsqueeze(1)
-    xs, ys, zs = x * sa, y * sa, z * sa
-    xC, yC, zC = x * C, y * C, z * C
-    xyC, yzC, zxC = x * yC, y * zC, z * xC
-    rot = torch.zeros((vec.shape[0], 4, 4))
-    rot[:, 0, 0] = torch.squeeze(x * xC + ca)
-    rot[:, 0, 1] = torch.squeeze(xyC - zs)
-    rot[:, 0, 2] = torch.squeeze(zxC + ys)
-    rot[:, 1, 0] = torch.squeeze(xyC + zs)
-    rot[:, 1, 1] = torch.squeeze(y * yC + ca)
-    rot[:, 1, 2] = torch.squeeze(yzC - xs)
-    rot[:, 2, 0] = torch.squeeze(zxC - ys)
-    rot[:, 2, 1] = torch.squeeze(yzC + xs)
-    rot[:, 2, 2] = torch.squeeze(z * zC + ca)
-    rot[:, 3, 3] = 1
-    return rot
-
-
 def md2_pose(axisangle, translation, invert):
-    """Monodepth2's transformation_from_parameters: [B,1,3] x 2 -> [B,4,4]."""
-    R = md2_rotation(axisangle)
+    """[B,1,3] axis-angle and translation -> [B,4,4], as Monodepth2's
+    transformation_from_parameters computes it: a 4x4 rotation and a 4x4 translation matrix, each
+    written entry by entry into a zero matrix, multiplied (R^T (-t) for past frames)."""
+    b = axisangle.shape[0]
+    angle = torch.norm(axisangle, 2, 2, True)
+    u = axisangle / (angle + 1e-7)
+    c, s = torch.cos(angle), torch.sin(angle)
+    k = 1 - c
+    ux, uy, uz = (u[..., i].unsqueeze(1) for i in range(3))
+    entries = [[ux * ux * k + c, ux * uy * k - uz * s, uz * ux * k + uy * s],
+               [ux * uy * k + uz * s, uy * uy * k + c, uy * uz * k - ux * s],
+               [uz * ux * k - uy * s, uy * uz * k + ux * s, uz * uz * k + c]]
+    R = torch.zeros((b, 4, 4))
+    for i in range(3):
+        for j in range(3):
+            R[:, i, j] = torch.squeeze(entries[i][j])
+    R[:, 3, 3] = 1
     t = translation.clone()
     if invert:
         R = R.transpose(1, 2)
         t = t * -1
-    T = torch.zeros(t.shape[0], 4, 4)
-    T[:, 0, 0] = 1
-    T[:, 1, 1] = 1
-    T[:, 2, 2] = 1
-    T[:, 3, 3] = 1
+    T = torch.zeros(b, 4, 4)
+    for i in range(4):
+        T[:, i, i] = 1
     T[:, :3, 3, None] = t.contiguous().view(-1, 3, 1)
-    return R @ T if invert else T @ R
+    return torch.matmul(R, T) if invert else torch.matmul(T, R)
 
 
 def rot_from_axisangle(v):
@@ -254,7 +247,10 @@ def main():
                     grid = torch.stack([(2 * xy[..., 0] + 1) / w - 1, (2 * xy[..., 1] + 1) / h - 1], -1)
                     warped = F.grid_sample(src, grid, padding_mode="border", align_corners=False)
                     errs.append(photometric(warped, imgs[0]))
-            loss = torch.cat([identity, torch.cat(errs, 1)], 1).min(1)[0].mean()
+            to_optimise, idxs = torch.cat([identity, torch.cat(errs, 1)], 1).min(1)
+            if md2:
+                (idxs > identity.shape[1] - 1).float()  # Monodepth2's identity_selection output
+            loss = to_optimise.mean()
             img_s = scaled[s] if md2 else (F.avg_pool2d(imgs[0], 2 ** s) if s > 0 else imgs[0])
             mean = disps[s].mean(2, True).mean(3, True) if md2 else disps[s].mean((2, 3), True)
             nd = disps[s] / (mean + 1e-7)

@@ -2,6 +2,7 @@
 
 #include <ATen/Dispatch.h>
 #include <ATen/Parallel.h>
+#include <ATen/record_function.h>
 #include <torch/torch.h>
 
 #include <algorithm>
@@ -28,6 +29,7 @@ class RayGridFunction : public torch::autograd::Function<RayGridFunction> {
  public:
   static torch::Tensor forward(torch::autograd::AutogradContext* ctx, const torch::Tensor& rays,
                                const torch::Tensor& depth, const torch::Tensor& offset) {
+    RECORD_FUNCTION("fd::geometry::warp_grid", std::vector<c10::IValue>());
     const auto b = rays.size(0), n = rays.size(2);
     auto grid = torch::empty({b, n, 2}, rays.options());
     AT_DISPATCH_FLOATING_TYPES(rays.scalar_type(), "ray_grid", [&] {
@@ -127,8 +129,14 @@ void check_depth_for_rays(const torch::Tensor& depth, const WarpRays& rays) {
   TORCH_CHECK(depth.dim() == 4 && depth.size(1) == 1 && depth.size(2) == rays.height &&
                   depth.size(3) == rays.width,
               "depth must be [B,1,", rays.height, ",", rays.width, "] for these rays, got ", depth.sizes());
-  TORCH_CHECK(rays.rays.defined() && rays.rays.size(0) == depth.size(0), "warp rays for a batch of ",
-              rays.rays.defined() ? rays.rays.size(0) : 0, ", depth of ", depth.size(0));
+  const auto b = depth.size(0), n = rays.height * rays.width;
+  TORCH_CHECK(rays.rays.defined() && rays.rays.dim() == 3 && rays.rays.size(0) == b && rays.rays.size(1) == 3 &&
+                  rays.rays.size(2) == n,
+              "warp rays must be [", b, ",3,", n, "] (warp_rays' output), got ",
+              rays.rays.defined() ? rays.rays.sizes() : torch::IntArrayRef{});
+  TORCH_CHECK(rays.offset.defined() && rays.offset.numel() == b * 3 &&
+                  rays.offset.scalar_type() == rays.rays.scalar_type() && rays.offset.device() == rays.rays.device(),
+              "warp offset must be [", b, ",3,1] of the rays' type and device");
 }
 
 }  // namespace

@@ -408,6 +408,20 @@ TEST(DepthNet, OptionalUncertaintyAndFewerScales) {
   EXPECT_ANY_THROW(net->forward(torch::rand({2, 3, 60, 192})));  // not a multiple of 32
 }
 
+TEST(DepthNet, ForwardDisparitySkipsOnlyTheUncertaintyHeads) {
+  torch::manual_seed(4);
+  DepthNet net{DepthNetOptions{}};
+  net->eval();
+  auto image = torch::rand({1, 3, 64, 96});
+  torch::NoGradGuard no_grad;
+  const auto full = net->forward(image);
+  const auto disp_only = net->forward_disparity(image);
+  ASSERT_EQ(full.log_var.size(), full.disp.size());
+  EXPECT_TRUE(disp_only.log_var.empty());
+  ASSERT_EQ(disp_only.disp.size(), full.disp.size());
+  for (size_t s = 0; s < full.disp.size(); ++s) EXPECT_TRUE(torch::equal(disp_only.disp[s], full.disp[s])) << s;
+}
+
 TEST(DepthNet, InitDepthSetsTheInitialDepth) {
   DepthNetOptions options;
   options.init_depth = 10.0;

@@ -232,6 +232,7 @@ TEST(FusedAdam, MatchesLibTorchsAdamAndItsCheckpoints) {
     FusedAdam fused(actual, options);
     adam_steps(reference, expected, 0, 5);
     adam_steps(fused, actual, 0, 5);
+    EXPECT_TRUE(fused.last_step_fused());
     for (size_t i = 0; i < expected.size(); ++i) {
       EXPECT_TRUE(torch::allclose(actual[i], expected[i], 1e-6, 1e-7))
           << "parameter " << i << ", weight decay " << weight_decay << ": "
@@ -262,6 +263,33 @@ TEST(FusedAdam, MatchesLibTorchsAdamAndItsCheckpoints) {
   }
 }
 
+TEST(FusedAdam, EveryKernelCopyThisCpuRunsGivesTheSameBits) {
+  // step() takes the widest copy; resuming on another CPU must not change the arithmetic.
+  const auto copies = detail::fused_adam_kernels();
+  ASSERT_FALSE(copies.empty());
+  EXPECT_EQ(copies.back(), "baseline");
+  for (float wd : {0.f, 0.01f}) {
+    detail::AdamCoefficients k{0.9f, 0.1f, 0.999f, 0.001f, wd, 0.3f, 1e-8f, 2e-3f};
+    torch::manual_seed(2);
+    const int64_t n = 1000 + 7;  // a ragged vector tail
+    const auto p0 = torch::randn({n}), g = torch::randn({n}) * 1e-3, m0 = torch::randn({n}) * 1e-3,
+               v0 = torch::rand({n}) * 1e-6;
+    torch::Tensor first_p;
+    for (const auto& isa : copies) {
+      auto p = p0.clone(), m = m0.clone(), v = v0.clone();
+      detail::fused_adam_update(isa, p.data_ptr<float>(), g.data_ptr<float>(), m.data_ptr<float>(),
+                                v.data_ptr<float>(), n, k);
+      EXPECT_FALSE(torch::equal(p, p0)) << isa;
+      if (!first_p.defined()) {
+        first_p = p;
+      } else {
+        EXPECT_TRUE(torch::equal(p, first_p)) << isa << " differs from " << copies.front() << ", wd " << wd << ": "
+                                              << (p - first_p).abs().max().item<float>();
+      }
+    }
+  }
+}
+
 TEST(FusedAdam, FallsBackToLibTorchsStepOutsideTheFusedCase) {
   // float64 parameters and amsgrad take torch::optim::Adam's own step: identical results.
   for (bool amsgrad : {false, true}) {
@@ -272,6 +300,7 @@ TEST(FusedAdam, FallsBackToLibTorchsStepOutsideTheFusedCase) {
     FusedAdam fused(actual, options);
     adam_steps(reference, expected, 0, 4);
     adam_steps(fused, actual, 0, 4);
+    EXPECT_FALSE(fused.last_step_fused());
     for (size_t i = 0; i < expected.size(); ++i) {
       EXPECT_TRUE(torch::equal(actual[i], expected[i])) << "amsgrad " << amsgrad << ", parameter " << i;
     }
