@@ -18,8 +18,6 @@
 #include "fusiondepth/nets/pose_net.h"
 #include "fusiondepth/train/adam.h"
 
-#include <memory>
-
 namespace {
 
 void stem(benchmark::State& state, bool split) {
@@ -92,13 +90,15 @@ void adam(benchmark::State& state, bool fused) {
   for (auto& p : pose->parameters()) params.push_back(p);
   for (auto& p : params) p.mutable_grad() = torch::randn_like(p);
   const auto options = torch::optim::AdamOptions(1e-4);
-  std::unique_ptr<torch::optim::Adam> optimizer =
-      fused ? std::make_unique<fd::train::FusedAdam>(params, options)
-            : std::make_unique<torch::optim::Adam>(params, options);
+  fd::train::FusedAdam optimizer(params, options);  // its own step, or LibTorch's on the same state
   int64_t elements = 0;
   for (auto& p : params) elements += p.numel();
   for (auto _ : state) {
-    optimizer->step();
+    if (fused) {
+      optimizer.step();
+    } else {
+      optimizer.torch::optim::Adam::step();
+    }
     benchmark::DoNotOptimize(params[0].data_ptr<float>());
   }
   state.counters["parameters"] = static_cast<double>(elements);

@@ -17,8 +17,6 @@
 #include <torch/torch.h>
 
 #include <ATen/autocast_mode.h>
-
-#include <memory>
 #include <torch/csrc/autograd/profiler_legacy.h>
 
 #include <algorithm>

@@ -20,6 +20,21 @@ namespace {
 // they are summed in one fixed order whatever the thread count).
 constexpr int64_t kGridChunk = 8192;
 
+int64_t grid_chunks(int64_t n) { return (n + kGridChunk - 1) / kGridChunk; }
+
+// Calls fn(task, b, lo, hi) for pixels [lo, hi) of batch element b, task = b * chunks + chunk,
+// the tasks spread over the intra-op threads.
+template <typename Fn>
+void for_each_grid_chunk(int64_t b, int64_t n, const Fn& fn) {
+  const int64_t chunks = grid_chunks(n);
+  at::parallel_for(0, b * chunks, 1, [&](int64_t begin, int64_t end) {
+    for (int64_t t = begin; t < end; ++t) {
+      const int64_t lo = (t % chunks) * kGridChunk;
+      fn(t, t / chunks, lo, std::min(n, lo + kGridChunk));
+    }
+  });
+}
+
 // grid = q.xy / q.z, q = rays d + offset, per batch b and pixel n, in one pass (CPU, float32 or
 // float64, contiguous): the composition's seven element-wise operations and their backward
 // nodes over [B,3,N] become one loop each way. Backward, with g the gradient of the grid:
@@ -37,18 +52,14 @@ class RayGridFunction : public torch::autograd::Function<RayGridFunction> {
       const scalar_t* d = depth.data_ptr<scalar_t>();
       const scalar_t* o = offset.data_ptr<scalar_t>();
       scalar_t* g = grid.data_ptr<scalar_t>();
-      const int64_t chunks = (n + kGridChunk - 1) / kGridChunk;
-      at::parallel_for(0, b * chunks, 1, [&](int64_t begin, int64_t end) {
-        for (int64_t t = begin; t < end; ++t) {
-          const int64_t bi = t / chunks, lo = (t % chunks) * kGridChunk, hi = std::min(n, lo + kGridChunk);
-          const scalar_t *rx = r + bi * 3 * n, *ry = rx + n, *rz = ry + n, *db = d + bi * n;
-          const scalar_t ox = o[bi * 3], oy = o[bi * 3 + 1], oz = o[bi * 3 + 2];
-          scalar_t* gb = g + bi * 2 * n;
-          for (int64_t j = lo; j < hi; ++j) {
-            const scalar_t inv = scalar_t(1) / (rz[j] * db[j] + oz);
-            gb[2 * j] = (rx[j] * db[j] + ox) * inv;
-            gb[2 * j + 1] = (ry[j] * db[j] + oy) * inv;
-          }
+      for_each_grid_chunk(b, n, [&](int64_t, int64_t bi, int64_t lo, int64_t hi) {
+        const scalar_t *rx = r + bi * 3 * n, *ry = rx + n, *rz = ry + n, *db = d + bi * n;
+        const scalar_t ox = o[bi * 3], oy = o[bi * 3 + 1], oz = o[bi * 3 + 2];
+        scalar_t* gb = g + bi * 2 * n;
+        for (int64_t j = lo; j < hi; ++j) {
+          const scalar_t inv = scalar_t(1) / (rz[j] * db[j] + oz);
+          gb[2 * j] = (rx[j] * db[j] + ox) * inv;
+          gb[2 * j + 1] = (ry[j] * db[j] + oy) * inv;
         }
       });
     });
@@ -64,7 +75,7 @@ class RayGridFunction : public torch::autograd::Function<RayGridFunction> {
     const bool want_rays = ctx->needs_input_grad(0), want_depth = ctx->needs_input_grad(1),
                want_offset = ctx->needs_input_grad(2);
     const auto b = rays.size(0), n = rays.size(2);
-    const int64_t chunks = (n + kGridChunk - 1) / kGridChunk;
+    const int64_t chunks = grid_chunks(n);
     torch::Tensor grad_rays, grad_depth, grad_offset;
     if (want_rays) grad_rays = torch::empty_like(rays);
     if (want_depth) grad_depth = torch::empty_like(depth);
@@ -77,33 +88,30 @@ class RayGridFunction : public torch::autograd::Function<RayGridFunction> {
       const scalar_t* go = grad.data_ptr<scalar_t>();
       scalar_t* dr = want_rays ? grad_rays.data_ptr<scalar_t>() : nullptr;
       scalar_t* dd = want_depth ? grad_depth.data_ptr<scalar_t>() : nullptr;
-      at::parallel_for(0, b * chunks, 1, [&](int64_t begin, int64_t end) {
-        for (int64_t t = begin; t < end; ++t) {
-          const int64_t bi = t / chunks, lo = (t % chunks) * kGridChunk, hi = std::min(n, lo + kGridChunk);
-          const scalar_t *rx = r + bi * 3 * n, *ry = rx + n, *rz = ry + n, *db = d + bi * n;
-          const scalar_t oz = o[bi * 3 + 2];
-          const scalar_t *gb = gr + bi * 2 * n, *gob = go + bi * 2 * n;
-          double sx = 0, sy = 0, sz = 0;
-          for (int64_t j = lo; j < hi; ++j) {
-            const scalar_t inv = scalar_t(1) / (rz[j] * db[j] + oz);
-            const scalar_t qx = gob[2 * j] * inv, qy = gob[2 * j + 1] * inv;
-            const scalar_t qz = -(gob[2 * j] * gb[2 * j] + gob[2 * j + 1] * gb[2 * j + 1]) * inv;
-            if (dd != nullptr) dd[bi * n + j] = qx * rx[j] + qy * ry[j] + qz * rz[j];
-            if (dr != nullptr) {
-              scalar_t* drb = dr + bi * 3 * n;
-              drb[j] = qx * db[j];
-              drb[n + j] = qy * db[j];
-              drb[2 * n + j] = qz * db[j];
-            }
-            sx += qx;
-            sy += qy;
-            sz += qz;
+      for_each_grid_chunk(b, n, [&](int64_t t, int64_t bi, int64_t lo, int64_t hi) {
+        const scalar_t *rx = r + bi * 3 * n, *ry = rx + n, *rz = ry + n, *db = d + bi * n;
+        const scalar_t oz = o[bi * 3 + 2];
+        const scalar_t *gb = gr + bi * 2 * n, *gob = go + bi * 2 * n;
+        double sx = 0, sy = 0, sz = 0;
+        for (int64_t j = lo; j < hi; ++j) {
+          const scalar_t inv = scalar_t(1) / (rz[j] * db[j] + oz);
+          const scalar_t qx = gob[2 * j] * inv, qy = gob[2 * j + 1] * inv;
+          const scalar_t qz = -(gob[2 * j] * gb[2 * j] + gob[2 * j + 1] * gb[2 * j + 1]) * inv;
+          if (dd != nullptr) dd[bi * n + j] = qx * rx[j] + qy * ry[j] + qz * rz[j];
+          if (dr != nullptr) {
+            scalar_t* drb = dr + bi * 3 * n;
+            drb[j] = qx * db[j];
+            drb[n + j] = qy * db[j];
+            drb[2 * n + j] = qz * db[j];
           }
-          if (!partial.empty()) {
-            partial[3 * t] = sx;
-            partial[3 * t + 1] = sy;
-            partial[3 * t + 2] = sz;
-          }
+          sx += qx;
+          sy += qy;
+          sz += qz;
+        }
+        if (!partial.empty()) {
+          partial[3 * t] = sx;
+          partial[3 * t + 1] = sy;
+          partial[3 * t + 2] = sz;
         }
       });
     });
@@ -137,6 +145,15 @@ void check_depth_for_rays(const torch::Tensor& depth, const WarpRays& rays) {
   TORCH_CHECK(rays.offset.defined() && rays.offset.numel() == b * 3 &&
                   rays.offset.scalar_type() == rays.rays.scalar_type() && rays.offset.device() == rays.rays.device(),
               "warp offset must be [", b, ",3,1] of the rays' type and device");
+}
+
+// warp_grid as tensor operations (shapes checked by the caller).
+torch::Tensor composite_grid(const torch::Tensor& depth, const WarpRays& rays) {
+  const auto b = depth.size(0), n = rays.height * rays.width;
+  auto q = rays.rays * depth.reshape({b, 1, n}) + rays.offset;
+  return (q.index({Slice(), Slice(0, 2)}) / q.index({Slice(), Slice(2, 3)}))
+      .view({b, 2, rays.height, rays.width})
+      .permute({0, 2, 3, 1});
 }
 
 }  // namespace
@@ -258,22 +275,16 @@ torch::Tensor warp_with_rays(const torch::Tensor& source, const torch::Tensor& d
 
 torch::Tensor warp_grid(const torch::Tensor& depth, const WarpRays& rays) {
   check_depth_for_rays(depth, rays);
+  if (!ray_grid_kernel_applies(rays.rays, depth)) return composite_grid(depth, rays);
   const auto b = depth.size(0), n = rays.height * rays.width;
-  if (ray_grid_kernel_applies(rays.rays, depth)) {
-    return RayGridFunction::apply(rays.rays.contiguous(), depth.reshape({b, n}).contiguous(),
-                                  rays.offset.reshape({b, 3}).contiguous())
-        .view({b, rays.height, rays.width, 2});
-  }
-  return warp_grid_composite(depth, rays);
+  return RayGridFunction::apply(rays.rays.contiguous(), depth.reshape({b, n}).contiguous(),
+                                rays.offset.reshape({b, 3}).contiguous())
+      .view({b, rays.height, rays.width, 2});
 }
 
 torch::Tensor warp_grid_composite(const torch::Tensor& depth, const WarpRays& rays) {
   check_depth_for_rays(depth, rays);
-  const auto b = depth.size(0), n = rays.height * rays.width;
-  auto q = rays.rays * depth.reshape({b, 1, n}) + rays.offset;
-  return (q.index({Slice(), Slice(0, 2)}) / q.index({Slice(), Slice(2, 3)}))
-      .view({b, 2, rays.height, rays.width})
-      .permute({0, 2, 3, 1});
+  return composite_grid(depth, rays);
 }
 
 }  // namespace fd::geometry
