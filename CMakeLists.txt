@@ -59,6 +59,7 @@ set(FD_SOURCES
   src/data/dtu.cpp
   src/data/synthetic.cpp
   src/data/synthetic_scene.cpp
+  src/nets/layers.cpp
   src/nets/resnet.cpp
   src/nets/depth_net.cpp
   src/nets/pose_net.cpp

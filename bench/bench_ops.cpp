@@ -6,7 +6,10 @@
 // four depths, as Monodepth2's scales, pose and depth with gradient) with warp_to_target per warp
 // against warp_rays once per source and warp_with_rays per warp (what mono_loss does); and one
 // Adam step over the DepthNet's and PoseNet's parameters, torch::optim::Adam against the
-// trainer's train::FusedAdam.
+// trainer's train::FusedAdam; and the DepthNet+PoseNet step's three max poolings (ResNet stems),
+// fourteen reflection paddings (the depth decoder's convolutions and disparity heads) and four
+// one-channel 3x3 convolutions (the disparity heads) with fd::nets::max_pool2d /
+// reflection_pad2d / conv3x3_one_output against the ATen operators (oneDNN's convolution).
 //   bench_ops [--benchmark_*]
 #include <benchmark/benchmark.h>
 #include <torch/torch.h>
@@ -15,6 +18,7 @@
 #include "fusiondepth/geometry/projection.h"
 #include "fusiondepth/geometry/se3.h"
 #include "fusiondepth/nets/depth_net.h"
+#include "fusiondepth/nets/layers.h"
 #include "fusiondepth/nets/pose_net.h"
 #include "fusiondepth/train/adam.h"
 
@@ -109,6 +113,56 @@ void BM_AdamLibTorch(benchmark::State& state) { adam(state, false); }
 
 BENCHMARK(BM_AdamFused)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_AdamLibTorch)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+void layers(benchmark::State& state, bool ours) {
+  const int64_t b = state.range(0), h = state.range(1), w = state.range(2);
+  torch::manual_seed(0);
+  // Pooling inputs: the stems' outputs (DepthNet on b images, PoseNet on two pairs).
+  std::vector<torch::Tensor> pooled(3, torch::randn({b, 64, h / 2, w / 2}).relu());
+  // Padding inputs: {channels, scale} of each padded tensor of the decoder (Monodepth2's order).
+  const std::vector<std::pair<int64_t, int>> padded = {{512, 5}, {512, 4}, {256, 4}, {256, 3}, {128, 3},
+                                                       {128, 2}, {64, 2},  {96, 1},  {32, 1},  {16, 0},
+                                                       {16, 0},  {32, 1},  {64, 2},  {128, 3}};
+  std::vector<torch::Tensor> pads;
+  for (const auto& [c, s] : padded) pads.push_back(torch::randn({b, c, h >> s, w >> s}));
+  // Heads: the padded decoder outputs at scales 0-3 ({16, 32, 64, 128} channels), weight and bias.
+  std::vector<torch::Tensor> heads, head_weights, head_biases, head_grads;
+  for (int s = 0; s < 4; ++s) {
+    const int64_t c = 16 << s;
+    heads.push_back(torch::randn({b, c, (h >> s) + 2, (w >> s) + 2}));
+    head_weights.push_back((0.1 * torch::randn({1, c, 3, 3})).requires_grad_(true));
+    head_biases.push_back(torch::zeros({1}).requires_grad_(true));
+    head_grads.push_back(torch::randn({b, 1, h >> s, w >> s}));
+  }
+  for (auto& t : pooled) t.requires_grad_(true);
+  for (auto& t : pads) t.requires_grad_(true);
+  for (auto& t : heads) t.requires_grad_(true);
+  // Upstream gradients made once, outside the timed loop.
+  std::vector<torch::Tensor> pooled_grads, pad_grads;
+  for (auto& t : pooled) pooled_grads.push_back(torch::randn_like(torch::max_pool2d(t.detach(), 3, 2, 1)));
+  for (auto& t : pads) pad_grads.push_back(torch::randn_like(torch::reflection_pad2d(t.detach(), {1, 1, 1, 1})));
+  fd::nets::detail::set_cpu_layer_kernels_enabled(ours);
+  for (auto _ : state) {
+    for (auto& t : pooled) t.mutable_grad() = torch::Tensor();
+    for (auto& t : pads) t.mutable_grad() = torch::Tensor();
+    for (size_t i = 0; i < pooled.size(); ++i) fd::nets::max_pool2d(pooled[i], 3, 2, 1).backward(pooled_grads[i]);
+    for (size_t i = 0; i < pads.size(); ++i) fd::nets::reflection_pad2d(pads[i], 1).backward(pad_grads[i]);
+    for (size_t i = 0; i < heads.size(); ++i) {
+      heads[i].mutable_grad() = torch::Tensor();
+      head_weights[i].mutable_grad() = torch::Tensor();
+      head_biases[i].mutable_grad() = torch::Tensor();
+      fd::nets::conv3x3_one_output(heads[i], head_weights[i], head_biases[i]).backward(head_grads[i]);
+    }
+    benchmark::DoNotOptimize(pads.back().grad().data_ptr<float>());
+  }
+  fd::nets::detail::set_cpu_layer_kernels_enabled(true);
+}
+
+void BM_PoolPadHeadsOurs(benchmark::State& state) { layers(state, true); }
+void BM_PoolPadHeadsATen(benchmark::State& state) { layers(state, false); }
+
+BENCHMARK(BM_PoolPadHeadsOurs)->Args({4, 96, 320})->Args({2, 192, 640})->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_PoolPadHeadsATen)->Args({4, 96, 320})->Args({2, 192, 640})->Unit(benchmark::kMillisecond)->UseRealTime();
 
 }  // namespace
 

@@ -2,7 +2,7 @@
 // ResNet-18 PoseNet, frames {0,-1,+1}, 4 scales, full-resolution L_mono), and the machine's sgemm
 // peak for the achieved-GFLOP/s ratio.
 //   bench_train_step [--height H --width W --batch B --steps N --warmup K --threads T --profile 1|N --bf16 1
-//                    --channels-last 1 --mkldnn 0 --zero-grad 1 --torch-adam 1 --uncertainty 1 --ab 1|2]
+//                    --channels-last 1 --mkldnn 0 --zero-grad 1 --torch-adam 1 --uncertainty 1 --ab 1|2|3]
 // Prints one line per configuration: median img/s over the timed steps. --profile 1 adds one
 // step under LibTorch's profiler and prints where its time goes: self time per operator (time in
 // the operator minus the operators it called), the top 15 (--profile N > 1: the top N) and the
@@ -11,8 +11,10 @@
 // step (Optimizer::zero_grad) instead of dropping them (train::clear_gradients, the trainer's way);
 // --torch-adam 1 steps with torch::optim::Adam instead of the trainer's train::FusedAdam;
 // --uncertainty 1 runs the DepthNet's uncertainty heads too (DepthNet::forward), which L_mono
-// does not train (train_mono calls forward_disparity). --ab 1 (Adam) or 2 (uncertainty heads)
-// alternates the default and that lever's "before" step by step and prints both medians and
+// does not train (train_mono calls forward_disparity); --aten-layers 1 pools, pads and runs the
+// one-channel heads with ATen's CPU kernels (oneDNN's for the convolution) instead of
+// fd::nets::max_pool2d / reflection_pad2d / conv3x3_one_output. --ab 1 (Adam), 2 (uncertainty
+// heads) or 3 (those layers) alternates the default and that lever's "before" step by step and prints both medians and
 // their ratio: on a noisy machine a few-percent lever shows there, not between separate runs.
 #include <torch/torch.h>
 
@@ -33,6 +35,7 @@
 #include "fusiondepth/geometry/camera.h"
 #include "fusiondepth/losses/photometric.h"
 #include "fusiondepth/nets/depth_net.h"
+#include "fusiondepth/nets/layers.h"
 #include "fusiondepth/nets/pose_net.h"
 #include "fusiondepth/train/adam.h"
 #include "fusiondepth/train/loop.h"
@@ -100,7 +103,7 @@ void print_profile(const torch::autograd::profiler::thread_event_lists& lists, d
 
 int main(int argc, char** argv) {
   int height = 96, width = 320, batch = 4, steps = 8, warmup = 2, threads = 0, profile = 0, bf16 = 0, channels_last = 0, mkldnn = 1, zero_grad = 0,
-      torch_adam = 0, uncertainty = 0, ab = 0;
+      torch_adam = 0, uncertainty = 0, aten_layers = 0, ab = 0;
   for (int i = 1; i + 1 < argc; i += 2) {
     const std::string k = argv[i];
     const int v = std::atoi(argv[i + 1]);
@@ -117,9 +120,11 @@ int main(int argc, char** argv) {
     else if (k == "--zero-grad") zero_grad = v;
     else if (k == "--torch-adam") torch_adam = v;
     else if (k == "--uncertainty") uncertainty = v;
+    else if (k == "--aten-layers") aten_layers = v;
     else if (k == "--ab") ab = v;
   }
-  FD_CHECK_ARG(ab >= 0 && ab <= 2, "--ab must be 0 (off), 1 (Adam) or 2 (uncertainty heads), got ", ab);
+  FD_CHECK_ARG(ab >= 0 && ab <= 3,
+               "--ab must be 0 (off), 1 (Adam), 2 (uncertainty heads) or 3 (pooling, padding, heads), got ", ab);
   const int n_threads = fd::core::set_num_threads(threads);
   at::globalContext().setUserEnabledMkldnn(mkldnn != 0);
   torch::manual_seed(0);
@@ -151,6 +156,7 @@ int main(int argc, char** argv) {
     const bool before = ab != 0 && s % 2 == 1 && !profiling;
     const bool use_torch_adam = torch_adam != 0 || (before && ab == 1);
     const bool use_uncertainty = uncertainty != 0 || (before && ab == 2);
+    fd::nets::detail::set_cpu_layer_kernels_enabled(!(aten_layers != 0 || (before && ab == 3)));
     const auto t0 = std::chrono::steady_clock::now();
     if (zero_grad) {
       optimizer.zero_grad();  // the gradients filled with zeros (the "before" of that lever)
@@ -195,7 +201,9 @@ int main(int argc, char** argv) {
     for (size_t i = 0; i < std::min(times.size(), before_times.size()); ++i) ratios.push_back(before_times[i] / times[i]);
     std::printf("A/B %s, %dx%d batch %d: default %.1f ms, before %.1f ms per step (medians of %zu and %zu "
                 "alternating steps): before / default %.3f (median of the paired ratios %.3f)\n",
-                ab == 1 ? "FusedAdam vs LibTorch's Adam" : "no uncertainty heads vs uncertainty heads run",
+                ab == 1   ? "FusedAdam vs LibTorch's Adam"
+                : ab == 2 ? "no uncertainty heads vs uncertainty heads run"
+                          : "fd::nets pooling, padding and heads vs ATen's",
                 height, width, batch, 1e3 * median(times), 1e3 * median(before_times), times.size(),
                 before_times.size(), median(before_times) / median(times), median(ratios));
     return 0;
@@ -211,6 +219,7 @@ int main(int argc, char** argv) {
   if (!mkldnn) label += " no-mkldnn";
   if (torch_adam) label += " torch-adam";
   if (uncertainty) label += " uncertainty-heads";
+  if (aten_layers) label += " aten-pool-pad-heads";
   std::printf("cpp train step %dx%d batch %d threads %d%s%s: %.3f img/s (median of %d steps), "
               "%.1f GFLOP/s achieved, sgemm peak %.1f GFLOP/s (%.0f %%)\n",
               height, width, batch, n_threads, bf16 ? " bf16" : "", label.c_str(), ips, steps, ips * gflop_per_image, peak,

@@ -26,7 +26,8 @@ build/bench/bench_photometric --benchmark_repetitions=$reps --benchmark_report_a
 
 echo "== operators the library computes its own way, against what they replace: PoseNet stem convolution"
 echo "   (two three-channel against one six-channel), the mono loss's eight warps (warp_rays + fused"
-echo "   warp_grid against warp_to_target per warp), one Adam step (FusedAdam against torch::optim::Adam)"
+echo "   warp_grid against warp_to_target per warp), one Adam step (FusedAdam against torch::optim::Adam),"
+echo "   the step's poolings, reflection pads and one-channel heads (fd::nets::layers against ATen / oneDNN)"
 build/bench/bench_ops --benchmark_repetitions=$reps --benchmark_report_aggregates_only=true
 
 # Monodepth2's training step: C++ (this library) against the Python reference on the same
@@ -64,6 +65,7 @@ for cfg in "96 320 4" "192 640 2"; do
   ab_args=(--height "$1" --width "$2" --batch "$3" --steps $((2 * steps)))
   build/bench/bench_train_step "${ab_args[@]}" --ab 1
   build/bench/bench_train_step "${ab_args[@]}" --ab 2
+  build/bench/bench_train_step "${ab_args[@]}" --ab 3
   awk -v c="$(rate "$cpp")" -v o="$(rate "$composite")" -v z="$(rate "$zero")" \
       -v b="$(rate "$bf16")" -v p="$(rate "$py")" -v l="$(rate "$lean")" -v s="$1x$2" 'BEGIN {
     printf "ratio C++/Python at %s: %.2fx float32 against Monodepth2'"'"'s step (target >= 1.5x), %.2fx against the lean variant; %.2fx bf16 autocast\n", s, c / p, c / l, b / p

@@ -21,6 +21,7 @@ add_executable(fusiondepth_tests
   train/loop_test.cpp
   nets/cas_mvsnet_test.cpp
   nets/export_test.cpp
+  nets/layers_test.cpp
   eval/metrics_test.cpp
   eval/sparsification_test.cpp
   eval/stream_test.cpp

@@ -5,6 +5,8 @@
 #include <cmath>
 #include <string>
 
+#include "fusiondepth/nets/layers.h"
+
 namespace fd::nets {
 
 namespace {
@@ -12,10 +14,17 @@ namespace {
 // Decoder channels at features 0..4.
 constexpr int64_t kDecoderChannels[5] = {16, 32, 64, 128, 256};
 
-// Reflection-padded 3x3 convolution (Monodepth2's Conv3x3).
+// Monodepth2's Conv3x3: a 3x3 convolution of the input reflection-padded by one pixel. The
+// module holds the convolution (padding 0); conv3x3() pads with fd::nets::reflection_pad2d, and
+// runs the one-channel heads with fd::nets::conv3x3_one_output.
 torch::nn::Conv2d reflect_conv3x3(int64_t in, int64_t out) {
-  return torch::nn::Conv2d(
-      torch::nn::Conv2dOptions(in, out, 3).padding(1).padding_mode(torch::kReflect));
+  return torch::nn::Conv2d(torch::nn::Conv2dOptions(in, out, 3));
+}
+
+torch::Tensor conv3x3(torch::nn::Conv2d& conv, const torch::Tensor& x) {
+  const auto padded = reflection_pad2d(x, 1);
+  if (conv->options.out_channels() == 1) return conv3x3_one_output(padded, conv->weight, conv->bias);
+  return conv->forward(padded);
 }
 
 }  // namespace
@@ -75,7 +84,7 @@ class DepthDecoderImpl : public torch::nn::Module {
     if (with_uncertainty) out.log_var.resize(num_scales_);
     auto x = features[4];
     for (int i = 4; i >= 0; --i) {
-      x = upconv0_[i]->forward(x);
+      x = conv3x3(upconv0_[i], x);
       torch::elu_(x);
       // Nearest x2 by scale factor, not by output size: the same pixels, and a traced module
       // (export) stays valid at any input size.
@@ -87,11 +96,11 @@ class DepthDecoderImpl : public torch::nn::Module {
                     ", expected the upsampled ", x.sizes(), " (input sides must be multiples of 32)");
         x = torch::cat({x, skip}, 1);
       }
-      x = upconv1_[i]->forward(x);
+      x = conv3x3(upconv1_[i], x);
       torch::elu_(x);
       if (i < num_scales_) {
-        out.disp[i] = torch::sigmoid(disp_heads_[i]->forward(x));
-        if (with_uncertainty) out.log_var[i] = uncertainty_heads_[i]->forward(x);
+        out.disp[i] = torch::sigmoid(conv3x3(disp_heads_[i], x));
+        if (with_uncertainty) out.log_var[i] = conv3x3(uncertainty_heads_[i], x);
       }
     }
     return out;

@@ -18,6 +18,7 @@
 
 #include "fusiondepth/core/check.h"
 #include "fusiondepth/io/text.h"
+#include "fusiondepth/nets/layers.h"
 
 namespace fd::nets {
 
@@ -570,7 +571,7 @@ std::vector<torch::Tensor> ResNetEncoderImpl::forward(const torch::Tensor& x) {
   std::vector<torch::Tensor> features;
   features.reserve(5);
   features.push_back(bn1->forward(stem_conv(normalize_input(x))).relu_());
-  features.push_back(layer1->forward(torch::max_pool2d(features.back(), 3, 2, 1)));
+  features.push_back(layer1->forward(max_pool2d(features.back(), 3, 2, 1)));
   features.push_back(layer2->forward(features.back()));
   features.push_back(layer3->forward(features.back()));
   features.push_back(layer4->forward(features.back()));
