@@ -118,7 +118,8 @@ void layers(benchmark::State& state, bool ours) {
   const int64_t b = state.range(0), h = state.range(1), w = state.range(2);
   torch::manual_seed(0);
   // Pooling inputs: the stems' outputs (DepthNet on b images, PoseNet on two pairs).
-  std::vector<torch::Tensor> pooled(3, torch::randn({b, 64, h / 2, w / 2}).relu());
+  std::vector<torch::Tensor> pooled;
+  for (int i = 0; i < 3; ++i) pooled.push_back(torch::randn({b, 64, h / 2, w / 2}).relu());
   // Padding inputs: {channels, scale} of each padded tensor of the decoder (Monodepth2's order).
   const std::vector<std::pair<int64_t, int>> padded = {{512, 5}, {512, 4}, {256, 4}, {256, 3}, {128, 3},
                                                        {128, 2}, {64, 2},  {96, 1},  {32, 1},  {16, 0},

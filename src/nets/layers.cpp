@@ -23,8 +23,8 @@ std::atomic<bool> kernels_enabled{true};
 void set_cpu_layer_kernels_enabled(bool enabled) { kernels_enabled = enabled; }
 
 bool cpu_layer_kernel_applies(const torch::Tensor& x) {
-  return kernels_enabled && x.device().is_cpu() && x.dim() == 4 && x.is_floating_point() && x.is_contiguous() &&
-         !x.is_mkldnn() && !torch::jit::tracer::isTracing();
+  return kernels_enabled && x.layout() == torch::kStrided && !x.is_mkldnn() && x.device().is_cpu() && x.dim() == 4 &&
+         x.is_floating_point() && x.is_contiguous() && !torch::jit::tracer::isTracing();
 }
 
 }  // namespace detail
@@ -114,10 +114,11 @@ torch::Tensor reflection_pad_backward(const torch::Tensor& grad, int64_t pad, in
           const scalar_t* __restrict src = src_plane + r * ow;
           scalar_t* __restrict dst = dst_plane + ih * w;
           // The first output row that copies input row ih (the top reflection for rows 1..pad)
-          // assigns instead of adding to zeros: the same sums, since 0 + a = a and a + b = b + a.
+          // writes 0 + its centre instead of adding to a zeroed row: the same sums, since
+          // (0 + c) + l = (0 + l) + c (0 + c, not c, so that -0 becomes +0 as in ATen).
           const bool first = r == (ih >= 1 && ih <= pad ? pad - ih : ih + pad);
           if (first) {
-            for (int64_t c = 0; c < w; ++c) dst[c] = src[pad + c];
+            for (int64_t c = 0; c < w; ++c) dst[c] = scalar_t(0) + src[pad + c];
           }
           for (int64_t j = 0; j < pad; ++j) dst[pad - j] += src[j];
           if (!first) {
@@ -145,9 +146,15 @@ class ReflectionPadFunction : public torch::autograd::Function<ReflectionPadFunc
     RECORD_FUNCTION("fd::nets::reflection_pad2d_backward", std::vector<c10::IValue>());
     TORCH_CHECK(!torch::GradMode::is_enabled(),
                 "fd::nets::reflection_pad2d: the CPU kernel's backward is not differentiable (create_graph)");
-    return {reflection_pad_backward(grad_outputs[0].contiguous(), ctx->saved_data["pad"].toInt(),
-                                    ctx->saved_data["h"].toInt(), ctx->saved_data["w"].toInt()),
-            torch::Tensor()};
+    const int64_t pad = ctx->saved_data["pad"].toInt(), h = ctx->saved_data["h"].toInt(),
+                  w = ctx->saved_data["w"].toInt();
+    const auto& grad = grad_outputs[0];
+    // bfloat16 / half: summed in float32 and rounded once, as autocast's float32 padding does.
+    if (grad.scalar_type() == torch::kBFloat16 || grad.scalar_type() == torch::kHalf) {
+      return {reflection_pad_backward(grad.to(torch::kFloat32).contiguous(), pad, h, w).to(grad.scalar_type()),
+              torch::Tensor()};
+    }
+    return {reflection_pad_backward(grad.contiguous(), pad, h, w), torch::Tensor()};
   }
 };
 
@@ -192,8 +199,13 @@ inline __attribute__((always_inline)) void dots_row(const T* __restrict g, const
   }
 }
 
-// float32 copies for AVX-512, AVX2 and the baseline, chosen at load time (GCC's target_clones).
+// float32 copies for AVX-512, AVX2 and the baseline, chosen at load time (GCC's target_clones;
+// one copy elsewhere).
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
 #define FD_CLONES __attribute__((target_clones("avx512f", "avx2", "default")))
+#else
+#define FD_CLONES
+#endif
 FD_CLONES void taps_row_f32(float* acc, const float* x, float w0, float w1, float w2, int64_t n) {
   taps_row(acc, x, w0, w1, w2, n);
 }
@@ -352,7 +364,8 @@ torch::Tensor conv3x3_one_output(const torch::Tensor& x, const torch::Tensor& we
   TORCH_CHECK(weight.dim() == 4 && weight.size(0) == 1 && weight.size(1) == x.size(1) && weight.size(2) == 3 &&
                   weight.size(3) == 3,
               "conv3x3_one_output: expected a [1,", x.size(1), ",3,3] weight, got ", weight.sizes());
-  TORCH_CHECK(!bias.defined() || bias.numel() == 1, "conv3x3_one_output: expected one bias, got ", bias.sizes());
+  TORCH_CHECK(!bias.defined() || (bias.dim() == 1 && bias.numel() == 1), "conv3x3_one_output: expected a [1] bias, got ",
+              bias.sizes());
   const auto dtype = x.scalar_type();
   const bool kernel = detail::cpu_layer_kernel_applies(x) && (dtype == torch::kFloat32 || dtype == torch::kFloat64) &&
                       weight.scalar_type() == dtype && weight.is_contiguous() && weight.device().is_cpu() &&

@@ -5,7 +5,9 @@
 #include <string>
 #include <vector>
 
+#include "fusiondepth/nets/depth_net.h"
 #include "fusiondepth/nets/layers.h"
+#include "fusiondepth/nets/pose_net.h"
 
 namespace fd::nets {
 namespace {
@@ -69,7 +71,7 @@ TEST(MaxPool, NonContiguousInputTakesLibTorchsPath) {
 TEST(ReflectionPad, EqualsLibTorchsInValueAndGradientBitwise) {
   torch::manual_seed(5);
   for (const auto dtype : {torch::kFloat32, torch::kFloat64}) {
-    for (const int64_t pad : {1, 2}) {
+    for (const int64_t pad : {0, 1, 2}) {
       // Sizes down to pad + 1, where the reflected rows and columns overlap the most.
       for (const std::vector<int64_t> shape :
            {std::vector<int64_t>{2, 3, 7, 11}, {1, 17, 3, 5}, {4, 256, 3, 10}, {1, 1, pad + 1, pad + 1}}) {
@@ -101,6 +103,14 @@ TEST(ReflectionPad, BFloat16EqualsFloat32) {
   EXPECT_EQ(ours.y.scalar_type(), torch::kBFloat16);
   EXPECT_TRUE(torch::equal(ours.y.to(torch::kFloat32), ref.y));
   EXPECT_TRUE(torch::equal(ours.grad.to(torch::kFloat32), ref.grad));
+  // Gradients that bfloat16 sums would round twice: summed in float32 and rounded once.
+  const auto fine = torch::randn({1, 1, 4, 4});
+  const auto up = torch::randn({1, 1, 6, 6});
+  const auto b16 = run(fine.to(torch::kBFloat16), up.to(torch::kBFloat16),
+                       [](const torch::Tensor& t) { return reflection_pad2d(t, 1); });
+  const auto f32 = run(fine, up.to(torch::kBFloat16).to(torch::kFloat32),
+                       [](const torch::Tensor& t) { return torch::reflection_pad2d(t, {1, 1, 1, 1}); });
+  EXPECT_TRUE(torch::equal(b16.grad, f32.grad.to(torch::kBFloat16)));
 }
 
 TEST(ReflectionPad, RejectsBadPaddingAndDoubleBackward) {
@@ -155,13 +165,22 @@ TEST(HeadConv, EqualsTheConvolutionInValueAndEveryGradient) {
   }
 }
 
-TEST(HeadConv, OnlyTheNeededGradientsAndBadShapes) {
-  const auto x = torch::randn({1, 4, 6, 7});
+TEST(HeadConv, OneGradientAloneBadShapesAndDoubleBackward) {
+  auto x = torch::randn({1, 4, 6, 7}).requires_grad_(true);
   auto w = torch::randn({1, 4, 3, 3}).requires_grad_(true);
-  const auto y = conv3x3_one_output(x, w, torch::Tensor());
-  y.sum().backward();
-  EXPECT_FALSE(x.grad().defined());
-  EXPECT_TRUE(torch::allclose(w.grad(), torch::autograd::grad({torch::conv2d(x, w).sum()}, {w})[0], 1e-5, 1e-5));
+  // The weight's gradient alone (the input's is not asked for), without bias.
+  const auto gw = torch::autograd::grad({conv3x3_one_output(x, w, torch::Tensor()).sum()}, {w})[0];
+  EXPECT_TRUE(torch::allclose(gw, torch::autograd::grad({torch::conv2d(x, w).sum()}, {w})[0], 1e-5, 1e-5));
+  // The input's alone.
+  const auto gx = torch::autograd::grad({conv3x3_one_output(x, w, torch::Tensor()).sum()}, {x})[0];
+  EXPECT_TRUE(torch::allclose(gx, torch::autograd::grad({torch::conv2d(x, w).sum()}, {x})[0], 1e-5, 1e-5));
+  EXPECT_THROW(conv3x3_one_output(x, w, torch::zeros({1, 1})), c10::Error);  // a [1] bias, as conv2d's
+  try {
+    torch::autograd::grad({conv3x3_one_output(x, w, torch::Tensor()).pow(2).sum()}, {x}, {}, true, true);
+    ADD_FAILURE() << "double backward through the head kernel did not throw";
+  } catch (const c10::Error& e) {
+    EXPECT_NE(std::string(e.what()).find("not differentiable"), std::string::npos) << e.what();
+  }
   EXPECT_THROW(conv3x3_one_output(x, torch::randn({2, 4, 3, 3}), torch::Tensor()), c10::Error);
   EXPECT_THROW(conv3x3_one_output(x, torch::randn({1, 3, 3, 3}), torch::Tensor()), c10::Error);
   EXPECT_THROW(conv3x3_one_output(torch::randn({1, 4, 2, 7}), torch::randn({1, 4, 3, 3}), torch::Tensor()), c10::Error);
@@ -171,6 +190,36 @@ TEST(HeadConv, OnlyTheNeededGradientsAndBadShapes) {
   detail::set_cpu_layer_kernels_enabled(true);
   EXPECT_EQ(node_name(z).find("HeadConvFunction"), std::string::npos) << node_name(z);
   EXPECT_TRUE(torch::equal(z, torch::conv2d(x, w)));
+}
+
+// The networks with the kernels on and off: the same outputs and parameter gradients (up to the
+// heads' order of summation), in training mode.
+TEST(CpuLayers, DepthNetAndPoseNetWithAndWithoutTheKernelsAgree) {
+  torch::manual_seed(11);
+  DepthNet depth{DepthNetOptions{}};
+  PoseNet pose{PoseNetOptions{}};
+  const auto a = torch::rand({2, 3, 64, 96}), b = torch::rand({2, 3, 64, 96});
+  std::vector<torch::Tensor> params = depth->parameters();
+  for (auto& p : pose->parameters()) params.push_back(p);
+  const auto run_nets = [&](bool kernels) {
+    detail::set_cpu_layer_kernels_enabled(kernels);
+    torch::manual_seed(12);
+    const auto out = depth->forward(a);
+    auto loss = pose->forward(a, b, 1).pow(2).sum();
+    for (size_t s = 0; s < out.disp.size(); ++s) {
+      loss = loss + (out.disp[s] * torch::rand_like(out.disp[s])).sum() + (out.log_var[s] * 1e-3).sum();
+    }
+    detail::set_cpu_layer_kernels_enabled(true);
+    auto grads = torch::autograd::grad({loss}, params);
+    grads.push_back(out.disp[0].detach());
+    return grads;
+  };
+  const auto on = run_nets(true), off = run_nets(false);
+  ASSERT_EQ(on.size(), off.size());
+  for (size_t k = 0; k < on.size(); ++k) {
+    const double scale = std::max(1e-6, off[k].abs().max().item<double>());
+    EXPECT_LE((on[k] - off[k]).abs().max().item<double>(), 1e-4 * scale) << "tensor " << k;
+  }
 }
 
 }  // namespace

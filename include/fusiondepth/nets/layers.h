@@ -17,16 +17,18 @@ torch::Tensor max_pool2d(const torch::Tensor& x, int64_t kernel, int64_t stride,
 
 // torch::reflection_pad2d(x, {pad, pad, pad, pad}) of a [N,C,H,W] tensor, pad < H and pad < W. On
 // CPU, forward and backward are one pass per image plane (row copies; the backward adds the
-// reflected rows and columns in ATen's order, so the gradient has the same bits). Twice
-// differentiable only through the ATen path.
+// reflected rows and columns in ATen's order, so the gradient has the same bits). It pads
+// bfloat16 and half too (LibTorch 1.13 cannot; under autocast it pads in float32): the same
+// values, the gradient summed in float32 and rounded once. Twice differentiable only through the
+// ATen path.
 torch::Tensor reflection_pad2d(const torch::Tensor& x, int64_t pad);
 
 // torch::conv2d(x, weight, bias) for a 3x3 weight with one output channel ([1,C,3,3], stride 1, no
 // padding; bias [1] or undefined): the depth decoder's disparity and uncertainty heads, which
 // oneDNN runs at about 10 GFLOP/s. On CPU (float32/float64, not under autocast) a direct kernel:
 // forward one pass per output row, input gradient one pass per input row, weight gradient nine
-// sums per input channel in a fixed order (deterministic). Equal to the convolution up to the
-// order of its sums. Twice differentiable only through the ATen path.
+// sums per input channel in a fixed order (deterministic on a given machine: the AVX-512 copy may
+// round differently through FMA). Equal to the convolution up to the order of its sums. Twice differentiable only through the ATen path.
 torch::Tensor conv3x3_one_output(const torch::Tensor& x, const torch::Tensor& weight, const torch::Tensor& bias);
 
 namespace detail {
