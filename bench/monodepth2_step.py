@@ -189,6 +189,7 @@ def main():
     p.add_argument("--warmup", type=int, default=2)
     p.add_argument("--threads", type=int, default=0)
     p.add_argument("--variant", choices=["monodepth2", "lean"], default="monodepth2")
+    p.add_argument("--profile", type=int, default=0, help="N > 0: one more step under the profiler, top N ops")
     a = p.parse_args()
     import os
     torch.set_num_threads(a.threads or len(os.sched_getaffinity(0)))
@@ -207,9 +208,8 @@ def main():
     ys, xs = torch.meshgrid(torch.arange(h, dtype=torch.float32), torch.arange(w, dtype=torch.float32), indexing="ij")
     pix = torch.stack([xs.flatten(), ys.flatten(), torch.ones(h * w)], 0).unsqueeze(0).expand(b, 3, h * w)
     ones = torch.ones(b, 1, h * w)
-    times = []
-    for step in range(a.warmup + a.steps):
-        t0 = time.perf_counter()
+
+    def one_step():
         opt.zero_grad()
         disps = dec(enc(imgs[0]))
         poses = {}
@@ -257,11 +257,31 @@ def main():
             total = total + loss + 1e-3 / 2 ** s * smooth(nd, img_s)
         (total / 4).backward()
         opt.step()
+
+    times = []
+    for step in range(a.warmup + a.steps):
+        t0 = time.perf_counter()
+        one_step()
         if step >= a.warmup:
             times.append(time.perf_counter() - t0)
     times.sort()
     print("python train step %dx%d batch %d threads %d (%s): %.3f img/s (median of %d steps)"
           % (h, w, b, torch.get_num_threads(), a.variant, b / times[len(times) // 2], a.steps))
+    if a.profile:
+        # Self time per operator, as bench_train_step --profile prints it, and the convolutions' share.
+        t0 = time.perf_counter()
+        with torch.autograd.profiler.profile() as prof:
+            one_step()
+        wall = time.perf_counter() - t0
+        rows = sorted(prof.key_averages(), key=lambda e: -e.self_cpu_time_total)
+        total = sum(e.self_cpu_time_total for e in rows) / 1e3
+        conv = sum(e.self_cpu_time_total for e in rows if "convolution" in e.key) / 1e3
+        print("python profile of one step (%.0f ms wall; %.0f ms in operators, convolutions %.0f ms = %.0f %%, "
+              "the rest %.0f ms):" % (1e3 * wall, total, conv, 100 * conv / max(total, 1e-9), total - conv))
+        for e in rows[:a.profile]:
+            print("  %6.1f ms %5.1f %%  %6d calls  %s" % (e.self_cpu_time_total / 1e3,
+                                                       100 * e.self_cpu_time_total / 1e3 / max(total, 1e-9),
+                                                       e.count, e.key))
 
 
 if __name__ == "__main__":
