@@ -99,14 +99,25 @@ Runner add_evaluate(CLI::App& app) {
         mean = r.all.mean;
         frames = r.all.frames.size();
         median = o.eval.median_scaling == "true";
-        extra = fd::core::str_cat("\"coverage\":", r.coverage, ",\"confident\":",
-                                  eval::errors_json(r.confident, static_cast<int64_t>(frames), median), ",",
-                                  eval::groups_json(r.groups));
+        extra = eval::mvs_json_fields(r, median);
         groups = r.groups;
-        report = fd::core::str_cat("frames: ", frames, ", median scaling: ", median ? "on" : "off", ", ",
-                                   static_cast<int>(1000 * r.seconds_per_frame), " ms/frame; the ",
-                                   static_cast<int>(100 * r.coverage), "% most confident pixels: abs_rel ",
-                                   r.confident.abs_rel, ", rmse ", r.confident.rmse, ", a1 ", r.confident.a1);
+        const auto& su = r.sparsification;
+        const auto& se = r.sparsification_entropy;
+        report = fd::core::str_cat(
+            "frames: ", frames, ", median scaling: ", median ? "on" : "off", ", ",
+            static_cast<int>(1000 * r.seconds_per_frame), " ms/frame; the ", static_cast<int>(100 * r.coverage),
+            "% most confident pixels: abs_rel ", r.confident.abs_rel, ", rmse ", r.confident.rmse, ", a1 ",
+            r.confident.a1, " (ranked by the entropy alone: abs_rel ", r.confident_entropy.abs_rel, ", rmse ",
+            r.confident_entropy.rmse, ", a1 ", r.confident_entropy.a1, ")\n",
+            "AUSE abs_rel / rmse / 1-a1: uncertainty ", su.ause.at("abs_rel"), " / ", su.ause.at("rmse"), " / ",
+            su.ause.at("one_minus_a1"), ", entropy ", se.ause.at("abs_rel"), " / ", se.ause.at("rmse"), " / ",
+            se.ause.at("one_minus_a1"), "; AURG ", su.aurg.at("abs_rel"), " / ", su.aurg.at("rmse"), " / ",
+            su.aurg.at("one_minus_a1"), ", entropy ", se.aurg.at("abs_rel"), " / ", se.aurg.at("rmse"), " / ",
+            se.aurg.at("one_minus_a1"));
+        for (const auto& [group, g] : r.group_uncertainty) {
+          report += fd::core::str_cat("\nmean uncertainty on ", group, ": log-variance ", g.log_var, ", entropy ",
+                                      g.entropy, " nats");
+        }
       }
       std::printf("%s\n%s\n%s\n", eval::table_header().c_str(), eval::table_row(mean, label).c_str(), report.c_str());
       for (const auto& [group, e] : groups) {

@@ -4,6 +4,8 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cstdio>
+#include <cmath>
 #include <filesystem>
 
 #include "fusiondepth/core/check.h"
@@ -23,6 +25,13 @@ namespace fs = std::filesystem;
 namespace F = torch::nn::functional;
 
 namespace {
+
+std::string json_number(double v) {
+  if (!std::isfinite(v)) return "null";
+  char buffer[32];
+  std::snprintf(buffer, sizeof(buffer), "%.9g", v);
+  return buffer;
+}
 
 torch::Tensor resize_nearest(const torch::Tensor& map, int64_t h, int64_t w) {  // [1,1,.,.] -> [h,w]
   return F::interpolate(map, F::InterpolateFuncOptions().size(std::vector<int64_t>{h, w}).mode(torch::kNearest))
@@ -54,8 +63,10 @@ MvsEvalResult evaluate_mvs(const MvsEvalOptions& o) {
   if (!o.out_dir.empty()) io::create_directories(o.out_dir);
   MvsEvalResult result;
   result.coverage = o.coverage;
-  ErrorAccumulator all, confident;
+  ErrorAccumulator all, confident, confident_entropy;
   GroupAccumulator groups;
+  SparsificationAccumulator by_uncertainty, by_entropy;
+  std::map<std::string, GroupUncertainty> group_sums;
   core::ProgressOptions po;
   po.unit = "frames";
   core::Progress progress("evaluate mvs", static_cast<int64_t>(dataset.size()), po);
@@ -89,18 +100,35 @@ MvsEvalResult evaluate_mvs(const MvsEvalOptions& o) {
     FrameErrors frame{name, compute_depth_errors(pred, gt, metric)};
     all.add(frame.errors);
     result.all.frames.push_back(frame);
-    // The most confident `coverage` of the valid pixels by predicted variance.
+    // The most confident `coverage` of the valid pixels by predicted variance, and by entropy.
     auto valid = (gt > metric.min_depth) & (gt < metric.max_depth);
     torch::Tensor uncertainty = last.log_var.defined() ? last.log_var : -last.confidence;
     auto u = resize_nearest(uncertainty.cpu(), gt.size(0), gt.size(1));
-    auto uv = u.masked_select(valid);
-    const int64_t keep = std::max<int64_t>(1, static_cast<int64_t>(o.coverage * static_cast<double>(uv.size(0))));
-    const double threshold = std::get<0>(uv.sort()).index({keep - 1}).item<double>();
-    auto keep_gt = torch::where(valid & (u <= threshold), gt, torch::zeros_like(gt));
-    confident.add(compute_depth_errors(pred, keep_gt, metric));
+    auto entropy = resize_nearest(last.entropy.cpu(), gt.size(0), gt.size(1));
+    const auto most_confident = [&](const torch::Tensor& rank) {
+      auto rv = rank.masked_select(valid);
+      const int64_t keep = std::max<int64_t>(1, static_cast<int64_t>(o.coverage * static_cast<double>(rv.size(0))));
+      const double threshold = std::get<0>(rv.sort()).index({keep - 1}).item<double>();
+      return compute_depth_errors(pred, torch::where(valid & (rank <= threshold), gt, torch::zeros_like(gt)), metric);
+    };
+    confident.add(most_confident(u));
+    confident_entropy.add(most_confident(entropy));
+    by_uncertainty.add(sparsification(pred, gt, u, metric));
+    by_entropy.add(sparsification(pred, gt, entropy, metric));
     const auto label_path = (fs::path(data::sequence_dir(o.data.root, batch.sequences[0])) / "label_2" /
                              (data::frame_name(batch.frames[0]) + ".png")).string();
-    if (fs::exists(label_path)) groups.add(pred, gt, io::read_gray_u8(label_path), metric);
+    if (fs::exists(label_path)) {
+      const auto labels = io::read_gray_u8(label_path);
+      groups.add(pred, gt, labels, metric);
+      for (const auto& [group, mask] : label_groups(labels)) {
+        const auto m = mask & valid;
+        if (!m.any().item<bool>()) continue;
+        auto& g = group_sums[group];
+        g.log_var += last.log_var.defined() ? u.masked_select(m).to(torch::kFloat64).mean().item<double>() : NAN;
+        g.entropy += entropy.masked_select(m).to(torch::kFloat64).mean().item<double>();
+        ++g.frames;
+      }
+    }
     if (!o.out_dir.empty() && o.previews > 0 && i % stride == 0) {
       const double scale = io::inverse_depth_scale(gt);
       auto rgb = F::interpolate(batch.image(0).cpu(), F::InterpolateFuncOptions()
@@ -116,10 +144,46 @@ MvsEvalResult evaluate_mvs(const MvsEvalOptions& o) {
   FD_CHECK(all.count() > 0, "no test frame with valid ground truth in sequences of ", o.data.root);
   result.all.mean = all.mean();
   result.confident = confident.mean();
+  result.confident_entropy = confident_entropy.mean();
   result.groups = groups.mean();
+  for (auto [group, g] : group_sums) {
+    g.log_var /= static_cast<double>(g.frames);
+    g.entropy /= static_cast<double>(g.frames);
+    result.group_uncertainty[group] = g;
+  }
+  result.sparsification = by_uncertainty.mean();
+  result.sparsification_entropy = by_entropy.mean();
   result.seconds_per_frame = seconds / static_cast<double>(all.count());
-  if (!o.out_dir.empty()) write_frame_csv((fs::path(o.out_dir) / "frames.csv").string(), result.all.frames);
+  if (!o.out_dir.empty()) {
+    write_frame_csv((fs::path(o.out_dir) / "frames.csv").string(), result.all.frames);
+    for (const auto& m : sparsification_metrics()) {
+      write_sparsification_plot((fs::path(o.out_dir) / ("sparsification_" + m + ".png")).string(),
+                                {{"uncertainty", &result.sparsification}, {"entropy", &result.sparsification_entropy}},
+                                m);
+    }
+  }
   return result;
+}
+
+std::string mvs_json_fields(const MvsEvalResult& r, bool median_scaling) {
+  const auto frames = static_cast<int64_t>(r.all.frames.size());
+  const auto ause = [](const SparsificationCurves& c) {
+    std::string s = "{";
+    for (const auto& [k, v] : c.ause) s += (s.size() > 1 ? "," : "") + core::str_cat("\"", k, "\":", json_number(v));
+    return s + "}";
+  };
+  std::string gu = "{";
+  for (const auto& [group, g] : r.group_uncertainty) {
+    gu += (gu.size() > 1 ? ",\"" : "\"") + group + "\":{\"log_var\":" + json_number(g.log_var) +
+          ",\"entropy\":" + json_number(g.entropy) + core::str_cat(",\"frames\":", g.frames, "}");
+  }
+  gu += "}";
+  return core::str_cat("\"coverage\":", r.coverage, ",\"confident\":", errors_json(r.confident, frames, median_scaling),
+                       ",\"confident_entropy\":", errors_json(r.confident_entropy, frames, median_scaling), ",",
+                       groups_json(r.groups), ",\"group_uncertainty\":", gu, ",\"ause\":", ause(r.sparsification),
+                       ",\"ause_entropy\":", ause(r.sparsification_entropy), ",\"sparsification\":{\"uncertainty\":",
+                       sparsification_json(r.sparsification), ",\"entropy\":",
+                       sparsification_json(r.sparsification_entropy), "}");
 }
 
 }  // namespace fd::eval

@@ -136,6 +136,31 @@ TEST(TrainMvs, TinySelfSupervisedRunTrainsAndEvaluates) {
   EXPECT_TRUE(std::isfinite(ev.confident.abs_rel));
   EXPECT_EQ(ev.groups.count("static_textured"), 1u);
   EXPECT_TRUE(std::filesystem::exists(dir + "/eval/frames.csv"));
+  // Both rankings: the entropy's confident half, the sparsification curves (AUSE >= 0: the oracle
+  // is the best ranking of each image), per-group mean uncertainty, the plots and the JSON.
+  EXPECT_TRUE(std::isfinite(ev.confident_entropy.abs_rel));
+  for (const auto* c : {&ev.sparsification, &ev.sparsification_entropy}) {
+    EXPECT_EQ(c->frames, 4);
+    for (const auto& m : eval::sparsification_metrics()) {
+      EXPECT_GE(c->ause.at(m), -1e-9) << m;
+      // Removing nothing evaluates every valid pixel: the curve starts at the whole image's error.
+      EXPECT_NEAR(c->curve.at(m).front(), c->oracle.at(m).front(), 1e-9) << m;
+    }
+  }
+  EXPECT_NEAR(ev.sparsification.curve.at("abs_rel").front(), ev.all.mean.abs_rel, 1e-6);
+  ASSERT_EQ(ev.group_uncertainty.count("static_textured"), 1u);
+  const auto& g = ev.group_uncertainty.at("static_textured");
+  EXPECT_GT(g.frames, 0);
+  EXPECT_TRUE(std::isfinite(g.log_var));
+  // The entropy of a distribution over 4 hypotheses (the last stage) lies in [0, log 4].
+  EXPECT_GE(g.entropy, 0.0);
+  EXPECT_LE(g.entropy, std::log(4.0) + 1e-6);
+  EXPECT_TRUE(std::filesystem::exists(dir + "/eval/sparsification_abs_rel.png"));
+  const auto json = eval::mvs_json_fields(ev, false);
+  for (const char* key : {"\"confident_entropy\":", "\"group_uncertainty\":", "\"ause\":", "\"ause_entropy\":",
+                          "\"sparsification\":"}) {
+    EXPECT_NE(json.find(key), std::string::npos) << key;
+  }
 }
 
 }  // namespace

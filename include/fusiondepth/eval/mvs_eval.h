@@ -10,6 +10,7 @@
 #include "fusiondepth/eval/evaluate.h"
 #include "fusiondepth/eval/groups.h"
 #include "fusiondepth/eval/options.h"
+#include "fusiondepth/eval/sparsification.h"
 #include "fusiondepth/nets/options.h"
 
 namespace fd::eval {
@@ -26,13 +27,29 @@ struct MvsEvalOptions {
   double coverage = 0.5;
 };
 
+// Mean of the last stage's uncertainty over one pixel group's valid pixels (frames averaged).
+struct GroupUncertainty {
+  double log_var = 0;   // f_u's log-variance (eq. 5); NaN without the uncertainty head
+  double entropy = 0;   // entropy of the probability volume (nats)
+  int64_t frames = 0;
+};
+
 struct MvsEvalResult {
   EvaluationResult all;           // every valid pixel
-  DepthErrors confident;          // the `coverage` most confident pixels per frame
+  DepthErrors confident;          // the `coverage` most confident pixels per frame, by the uncertainty
+  DepthErrors confident_entropy;  // the same, ranked by the probability volume's entropy alone
   double coverage = 0;
   GroupErrors groups;             // empty when the dataset has no label_2
+  std::map<std::string, GroupUncertainty> group_uncertainty;  // the same groups
+  // Sparsification of the last stage's depth (sparsification.h), ranked by the uncertainty
+  // (log-variance, or -confidence without the head) and by the entropy.
+  SparsificationCurves sparsification, sparsification_entropy;
   double seconds_per_frame = 0;   // MVSNet forward
 };
+
+// The JSON fields evaluate --mode mvs adds to the table's entry (no braces): coverage, confident,
+// confident_entropy, groups, group_uncertainty, ause, ause_entropy and both sparsification curves.
+std::string mvs_json_fields(const MvsEvalResult& result, bool median_scaling);
 
 MvsEvalResult evaluate_mvs(const MvsEvalOptions& options);
 
