@@ -101,7 +101,10 @@ echo "per pixel group (synthetic labels): where monocular and multi-view depth c
 grep -h ": static_textured\|: low_texture\|: moving" "$out/mono.txt" "$out/mvs.txt" "$out/fused.txt" \
   "$out/mono_after_fusion.txt" "$out/fused_pd.txt" "$out/mvs_pd.txt" || true
 echo
-for f in mono mvs mvs_pd mono_after_fusion; do sed -n 3p "$out/$f.txt"; done
+sed -n 3p "$out/mono.txt"
+# MVS: the confident half by uncertainty and by entropy, AUSE/AURG, mean uncertainty per group.
+for f in mvs mvs_pd; do sed -n '3,4p;/^mean uncertainty on /p' "$out/$f.txt"; done
+sed -n 3p "$out/mono_after_fusion.txt"
 echo "fused:"
 sed -n '3,10p' "$out/fused.txt"
 echo "fused (p.d.):"
