@@ -1,9 +1,9 @@
 #include "fusiondepth/train/mono_trainer.h"
 
 #include <ATen/autocast_mode.h>
-
 #include <torch/torch.h>
 
+#include <cstdio>
 #include <memory>
 
 #include "fusiondepth/core/check.h"
@@ -90,6 +90,12 @@ TrainResult train_mono(const MonoTrainerOptions& o) {
   core::seed_everything(o.train.seed);
   core::set_num_threads(o.train.threads);
   const auto device = resolve_device(o.train.device);
+  if (o.train.autocast == "bf16" && device.is_cpu() && core::cpu_has_native_bf16() == false) {
+    std::fprintf(stderr,
+                 "train_mono: warning: train.autocast is bf16 but this CPU has no native bfloat16 (no avx512_bf16 "
+                 "or amx_bf16 in /proc/cpuinfo): oneDNN falls back to reference kernels, measured ~30x slower than "
+                 "float32 (train.autocast: none)\n");
+  }
 
   data::KittiReadOptions read;
   read.require_poses = o.pose.source == "gt";

@@ -2,6 +2,9 @@
 #include <torch/torch.h>
 
 #include <cstdio>
+#include <fstream>
+#include <sstream>
+#include <string>
 
 #include "fusiondepth/core/check.h"
 #include "fusiondepth/core/progress.h"
@@ -98,6 +101,29 @@ TEST(Runtime, ThreadCountDefaultsToHardwareThreads) {
   EXPECT_EQ(torch::get_num_threads(), 1);
   EXPECT_THROW(set_num_threads(-1), std::invalid_argument);
   set_num_threads(2);
+}
+
+TEST(Runtime, NativeBf16FromCpuinfoFlags) {
+  const std::string zen3 =
+      "processor\t: 0\nvendor_id\t: AuthenticAMD\nflags\t\t: fpu sse2 avx avx2 fma bmi2\n\n"
+      "processor\t: 1\nflags\t\t: fpu sse2 avx avx2 fma bmi2\n";
+  const std::string sapphire = "processor\t: 0\nflags\t\t: avx2 avx512f avx512_bf16 avx512_fp16 amx_tile\n";
+  const std::string amx_only = "flags\t: avx2 amx_bf16 amx_tile\n";
+  EXPECT_FALSE(cpuinfo_has_native_bf16(zen3));
+  EXPECT_TRUE(cpuinfo_has_native_bf16(sapphire));
+  EXPECT_TRUE(cpuinfo_has_native_bf16(amx_only));
+  // Whole flags only: a flag that merely contains the name, or the name outside a flags line.
+  EXPECT_FALSE(cpuinfo_has_native_bf16("flags\t: avx512_bf16x\nmodel name\t: avx512_bf16\n"));
+  EXPECT_FALSE(cpuinfo_has_native_bf16(""));
+  // This machine: an answer where /proc/cpuinfo exists (Linux CI), consistent with its text.
+  const auto here = cpu_has_native_bf16();
+  std::ifstream in("/proc/cpuinfo");
+  if (in) {
+    ASSERT_TRUE(here.has_value());
+    std::ostringstream text;
+    text << in.rdbuf();
+    EXPECT_EQ(*here, cpuinfo_has_native_bf16(text.str()));
+  }
 }
 
 TEST(Runtime, SeedingMakesRandomTensorsRepeat) {
