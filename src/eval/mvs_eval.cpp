@@ -113,8 +113,21 @@ MvsEvalResult evaluate_mvs(const MvsEvalOptions& o) {
     };
     confident.add(most_confident(u));
     confident_entropy.add(most_confident(entropy));
-    by_uncertainty.add(sparsification(pred, gt, u, metric));
-    by_entropy.add(sparsification(pred, gt, entropy, metric));
+    // Sparsification needs a finite ranking at every valid pixel; a frame where a head produced
+    // a non-finite value is left out of that curve (and counted) rather than ending the run.
+    const auto finite_at_valid = [&](const torch::Tensor& rank) {
+      return torch::isfinite(rank.masked_select(valid)).all().item<bool>();
+    };
+    if (finite_at_valid(u)) {
+      by_uncertainty.add(sparsification(pred, gt, u, metric));
+    } else {
+      ++result.sparsification_skipped;
+    }
+    if (finite_at_valid(entropy)) {
+      by_entropy.add(sparsification(pred, gt, entropy, metric));
+    } else {
+      ++result.sparsification_skipped;
+    }
     const auto label_path = (fs::path(data::sequence_dir(o.data.root, batch.sequences[0])) / "label_2" /
                              (data::frame_name(batch.frames[0]) + ".png")).string();
     if (fs::exists(label_path)) {
@@ -151,12 +164,13 @@ MvsEvalResult evaluate_mvs(const MvsEvalOptions& o) {
     g.entropy /= static_cast<double>(g.frames);
     result.group_uncertainty[group] = g;
   }
-  result.sparsification = by_uncertainty.mean();
-  result.sparsification_entropy = by_entropy.mean();
+  if (by_uncertainty.count() > 0) result.sparsification = by_uncertainty.mean();
+  if (by_entropy.count() > 0) result.sparsification_entropy = by_entropy.mean();
   result.seconds_per_frame = seconds / static_cast<double>(all.count());
   if (!o.out_dir.empty()) {
     write_frame_csv((fs::path(o.out_dir) / "frames.csv").string(), result.all.frames);
     for (const auto& m : sparsification_metrics()) {
+      if (by_uncertainty.count() == 0 || by_entropy.count() == 0) break;
       write_sparsification_plot((fs::path(o.out_dir) / ("sparsification_" + m + ".png")).string(),
                                 {{"uncertainty", &result.sparsification}, {"entropy", &result.sparsification_entropy}},
                                 m);
@@ -181,7 +195,8 @@ std::string mvs_json_fields(const MvsEvalResult& r, bool median_scaling) {
   return core::str_cat("\"coverage\":", r.coverage, ",\"confident\":", errors_json(r.confident, frames, median_scaling),
                        ",\"confident_entropy\":", errors_json(r.confident_entropy, frames, median_scaling), ",",
                        groups_json(r.groups), ",\"group_uncertainty\":", gu, ",\"ause\":", ause(r.sparsification),
-                       ",\"ause_entropy\":", ause(r.sparsification_entropy), ",\"sparsification\":{\"uncertainty\":",
+                       ",\"ause_entropy\":", ause(r.sparsification_entropy),
+                       ",\"sparsification_skipped\":", r.sparsification_skipped, ",\"sparsification\":{\"uncertainty\":",
                        sparsification_json(r.sparsification), ",\"entropy\":",
                        sparsification_json(r.sparsification_entropy), "}");
 }

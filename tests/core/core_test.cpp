@@ -115,14 +115,17 @@ TEST(Runtime, NativeBf16FromCpuinfoFlags) {
   // Whole flags only: a flag that merely contains the name, or the name outside a flags line.
   EXPECT_FALSE(cpuinfo_has_native_bf16("flags\t: avx512_bf16x\nmodel name\t: avx512_bf16\n"));
   EXPECT_FALSE(cpuinfo_has_native_bf16(""));
-  // This machine: an answer where /proc/cpuinfo exists (Linux CI), consistent with its text.
+  // This machine: an answer where /proc/cpuinfo has x86 "flags" lines (not on ARM, which lists
+  // "Features"), consistent with its text.
   const auto here = cpu_has_native_bf16();
   std::ifstream in("/proc/cpuinfo");
-  if (in) {
+  std::ostringstream text;
+  if (in) text << in.rdbuf();
+  if (text.str().find("flags") != std::string::npos) {
     ASSERT_TRUE(here.has_value());
-    std::ostringstream text;
-    text << in.rdbuf();
     EXPECT_EQ(*here, cpuinfo_has_native_bf16(text.str()));
+  } else {
+    EXPECT_FALSE(here.has_value());
   }
 }
 

@@ -156,7 +156,16 @@ TEST(TrainMvs, TinySelfSupervisedRunTrainsAndEvaluates) {
   EXPECT_GE(g.entropy, 0.0);
   EXPECT_LE(g.entropy, std::log(4.0) + 1e-6);
   EXPECT_TRUE(std::filesystem::exists(dir + "/eval/sparsification_abs_rel.png"));
+  EXPECT_EQ(ev.sparsification_skipped, 0);
   const auto json = eval::mvs_json_fields(ev, false);
+  // Well formed: balanced braces and brackets in order, no non-finite number spelled out.
+  int depth = 0;
+  for (const char ch : json) {
+    depth += (ch == '{' || ch == '[') - (ch == '}' || ch == ']');
+    ASSERT_GE(depth, 0) << json;
+  }
+  EXPECT_EQ(depth, 0);
+  for (const char* bad : {"nan", "inf"}) EXPECT_EQ(json.find(bad), std::string::npos) << bad;
   for (const char* key : {"\"confident_entropy\":", "\"group_uncertainty\":", "\"ause\":", "\"ause_entropy\":",
                           "\"sparsification\":"}) {
     EXPECT_NE(json.find(key), std::string::npos) << key;

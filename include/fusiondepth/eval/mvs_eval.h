@@ -43,12 +43,16 @@ struct MvsEvalResult {
   std::map<std::string, GroupUncertainty> group_uncertainty;  // the same groups
   // Sparsification of the last stage's depth (sparsification.h), ranked by the uncertainty
   // (log-variance, or -confidence without the head) and by the entropy.
+  // (Frames whose ranking is not finite at every valid pixel are left out of that curve, counted
+  // in sparsification_skipped; a curve with no frame stays empty.)
   SparsificationCurves sparsification, sparsification_entropy;
+  int64_t sparsification_skipped = 0;
   double seconds_per_frame = 0;   // MVSNet forward
 };
 
 // The JSON fields evaluate --mode mvs adds to the table's entry (no braces): coverage, confident,
-// confident_entropy, groups, group_uncertainty, ause, ause_entropy and both sparsification curves.
+// confident_entropy, groups, group_uncertainty, ause, ause_entropy, sparsification_skipped and both
+// sparsification curves.
 std::string mvs_json_fields(const MvsEvalResult& result, bool median_scaling);
 
 MvsEvalResult evaluate_mvs(const MvsEvalOptions& options);
