@@ -104,26 +104,20 @@ Runner add_evaluate(CLI::App& app) {
         median = o.eval.median_scaling == "true";
         extra = eval::mvs_json_fields(r, median);
         groups = r.groups;
-        // NaN where a curve has no frame (every frame's ranking non-finite somewhere).
-        const auto pick = [](const std::map<std::string, double>& m, const char* key) {
-          const auto it = m.find(key);
-          return it == m.end() ? std::nan("") : it->second;
+        // "abs_rel / rmse / 1-a1" of an AUSE or AURG map; nan where a curve has no frame.
+        const auto three = [](const std::map<std::string, double>& m) {
+          const auto at = [&](const char* key) { return m.count(key) ? m.at(key) : std::nan(""); };
+          return fd::core::str_cat(at("abs_rel"), " / ", at("rmse"), " / ", at("one_minus_a1"));
         };
-        struct Areas { double abs_rel, rmse, one_minus_a1; };
-        const auto areas = [&](const std::map<std::string, double>& m) {
-          return Areas{pick(m, "abs_rel"), pick(m, "rmse"), pick(m, "one_minus_a1")};
-        };
-        const Areas ua = areas(r.sparsification.ause), ea = areas(r.sparsification_entropy.ause);
-        const Areas ug = areas(r.sparsification.aurg), eg = areas(r.sparsification_entropy.aurg);
         report = fd::core::str_cat(
             "frames: ", frames, ", median scaling: ", median ? "on" : "off", ", ",
             static_cast<int>(1000 * r.seconds_per_frame), " ms/frame; the ", static_cast<int>(100 * r.coverage),
             "% most confident pixels: abs_rel ", r.confident.abs_rel, ", rmse ", r.confident.rmse, ", a1 ",
             r.confident.a1, " (ranked by the entropy alone: abs_rel ", r.confident_entropy.abs_rel, ", rmse ",
             r.confident_entropy.rmse, ", a1 ", r.confident_entropy.a1, ")\n",
-            "AUSE abs_rel / rmse / 1-a1: uncertainty ", ua.abs_rel, " / ", ua.rmse, " / ", ua.one_minus_a1,
-            ", entropy ", ea.abs_rel, " / ", ea.rmse, " / ", ea.one_minus_a1, "; AURG ", ug.abs_rel, " / ", ug.rmse,
-            " / ", ug.one_minus_a1, ", entropy ", eg.abs_rel, " / ", eg.rmse, " / ", eg.one_minus_a1,
+            "AUSE abs_rel / rmse / 1-a1: uncertainty ", three(r.sparsification.ause), ", entropy ",
+            three(r.sparsification_entropy.ause), "; AURG ", three(r.sparsification.aurg), ", entropy ",
+            three(r.sparsification_entropy.aurg),
             r.sparsification_skipped > 0
                 ? fd::core::str_cat(" (", r.sparsification_skipped, " rankings left out: not finite)")
                 : std::string());

@@ -217,11 +217,6 @@ FusedEvalResult evaluate_fused(const FusedEvalOptions& o) {
 
 std::string fused_json(const FusedEvalResult& r) {
   const auto frames = static_cast<int64_t>(r.fused.frames.size());
-  auto ause = [](const SparsificationCurves& c) {
-    std::string s = "{";
-    for (const auto& [k, v] : c.ause) s += (s.size() > 1 ? "," : "") + core::str_cat("\"", k, "\":", v);
-    return s + "}";
-  };
   const std::string extra = core::str_cat(
       "\"inliers_per_frame\":", r.inliers_per_frame, ",\"gated_per_frame\":", r.gated_per_frame,
       ",\"refined_fraction\":", r.refined_fraction,
@@ -237,7 +232,7 @@ std::string fused_json(const FusedEvalResult& r) {
       ",\"mono\":", errors_json(r.mono, frames, r.median_scaling),
       ",\"mvs\":", errors_json(r.mvs, frames, false), ",", groups_json(r.groups),
       ",\"mono_groups\"", groups_json(r.mono_groups).substr(std::string("\"groups\"").size()),
-      ",\"ause_before\":", ause(r.before), ",\"ause_after\":", ause(r.after),
+      ",\"ause_before\":", metric_values_json(r.before.ause), ",\"ause_after\":", metric_values_json(r.after.ause),
       ",\"sparsification\":{\"before\":", sparsification_json(r.before), ",\"after\":", sparsification_json(r.after),
       "},\"seconds_per_frame\":{\"mono\":", r.seconds_mono, ",\"mvs\":", r.seconds_mvs, ",\"fusion\":",
       r.seconds_fusion, "}");

@@ -4,7 +4,6 @@
 
 #include <algorithm>
 #include <chrono>
-#include <cstdio>
 #include <cmath>
 #include <filesystem>
 
@@ -25,13 +24,6 @@ namespace fs = std::filesystem;
 namespace F = torch::nn::functional;
 
 namespace {
-
-std::string json_number(double v) {
-  if (!std::isfinite(v)) return "null";
-  char buffer[32];
-  std::snprintf(buffer, sizeof(buffer), "%.9g", v);
-  return buffer;
-}
 
 torch::Tensor resize_nearest(const torch::Tensor& map, int64_t h, int64_t w) {  // [1,1,.,.] -> [h,w]
   return F::interpolate(map, F::InterpolateFuncOptions().size(std::vector<int64_t>{h, w}).mode(torch::kNearest))
@@ -170,7 +162,7 @@ MvsEvalResult evaluate_mvs(const MvsEvalOptions& o) {
   if (!o.out_dir.empty()) {
     write_frame_csv((fs::path(o.out_dir) / "frames.csv").string(), result.all.frames);
     for (const auto& m : sparsification_metrics()) {
-      if (by_uncertainty.count() == 0 || by_entropy.count() == 0) break;
+      if (by_uncertainty.count() == 0 || by_entropy.count() == 0) continue;  // nothing to draw
       write_sparsification_plot((fs::path(o.out_dir) / ("sparsification_" + m + ".png")).string(),
                                 {{"uncertainty", &result.sparsification}, {"entropy", &result.sparsification_entropy}},
                                 m);
@@ -181,11 +173,6 @@ MvsEvalResult evaluate_mvs(const MvsEvalOptions& o) {
 
 std::string mvs_json_fields(const MvsEvalResult& r, bool median_scaling) {
   const auto frames = static_cast<int64_t>(r.all.frames.size());
-  const auto ause = [](const SparsificationCurves& c) {
-    std::string s = "{";
-    for (const auto& [k, v] : c.ause) s += (s.size() > 1 ? "," : "") + core::str_cat("\"", k, "\":", json_number(v));
-    return s + "}";
-  };
   std::string gu = "{";
   for (const auto& [group, g] : r.group_uncertainty) {
     gu += (gu.size() > 1 ? ",\"" : "\"") + group + "\":{\"log_var\":" + json_number(g.log_var) +
@@ -194,8 +181,8 @@ std::string mvs_json_fields(const MvsEvalResult& r, bool median_scaling) {
   gu += "}";
   return core::str_cat("\"coverage\":", r.coverage, ",\"confident\":", errors_json(r.confident, frames, median_scaling),
                        ",\"confident_entropy\":", errors_json(r.confident_entropy, frames, median_scaling), ",",
-                       groups_json(r.groups), ",\"group_uncertainty\":", gu, ",\"ause\":", ause(r.sparsification),
-                       ",\"ause_entropy\":", ause(r.sparsification_entropy),
+                       groups_json(r.groups), ",\"group_uncertainty\":", gu, ",\"ause\":", metric_values_json(r.sparsification.ause),
+                       ",\"ause_entropy\":", metric_values_json(r.sparsification_entropy.ause),
                        ",\"sparsification_skipped\":", r.sparsification_skipped, ",\"sparsification\":{\"uncertainty\":",
                        sparsification_json(r.sparsification), ",\"entropy\":",
                        sparsification_json(r.sparsification_entropy), "}");

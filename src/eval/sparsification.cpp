@@ -123,7 +123,6 @@ std::string format_g(double v) {
   return buffer;
 }
 
-std::string json_number(double v) { return std::isfinite(v) ? format_g(v) : "null"; }
 
 std::string json_array(const std::vector<double>& values) {
   std::string out = "[";
@@ -235,6 +234,12 @@ std::string csv_name(std::string name) {
 }
 
 }  // namespace
+
+std::string json_number(double v) { return std::isfinite(v) ? format_g(v) : "null"; }
+
+std::string metric_values_json(const std::map<std::string, double>& values) {
+  return json_metric_object(values, [](double v) { return json_number(v); });
+}
 
 const std::vector<std::string>& sparsification_metrics() {
   static const std::vector<std::string> names = {"abs_rel", "rmse", "one_minus_a1"};
