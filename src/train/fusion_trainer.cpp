@@ -36,7 +36,7 @@ void FusionTrainerOptions::Check() const {
   loss.Check();
   fusion.Check();
   train.Check();
-  FD_CHECK_ARG(train.autocast == "none", "train.autocast is supported by train_mono only so far, got '",
+  FD_CHECK_ARG(train.autocast == "none", "train.autocast is supported by train_mono and train_mvs only so far, got '",
                train.autocast, "' for train_fusion");
   FD_CHECK_ARG(depth.uncertainty, "train_fusion needs the DepthNet's uncertainty head (model.depth.uncertainty: true)");
   FD_CHECK_ARG(!mono_frame_ids.empty(), "train_fusion needs at least one L_mono source frame");

@@ -1,5 +1,6 @@
 #include "fusiondepth/train/loop.h"
 
+#include <ATen/autocast_mode.h>
 #include <torch/torch.h>
 
 #include <fcntl.h>
@@ -15,9 +16,11 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <optional>
 
 #include "fusiondepth/core/check.h"
 #include "fusiondepth/core/progress.h"
+#include "fusiondepth/core/runtime.h"
 #include "fusiondepth/core/signals.h"
 #include "fusiondepth/data/loader.h"
 #include "fusiondepth/io/text.h"
@@ -38,6 +41,46 @@ torch::Device resolve_device(const std::string& device) {
   FD_CHECK_ARG(torch::cuda::is_available(), "train.device is '", device,
                "' but this LibTorch build has no CUDA device available");
   return torch::Device(device);
+}
+
+AutocastGuard::AutocastGuard(bool enabled, const torch::Device& device) : enabled_(enabled), cuda_(device.is_cuda()) {
+  if (!enabled_) return;
+  if (cuda_) {
+    previous_ = at::autocast::is_enabled();
+    previous_type_ = at::autocast::get_autocast_gpu_dtype();
+    at::autocast::set_autocast_gpu_dtype(at::kBFloat16);
+    at::autocast::set_enabled(true);
+  } else {
+    previous_ = at::autocast::is_cpu_enabled();
+    previous_type_ = at::autocast::get_autocast_cpu_dtype();
+    at::autocast::set_autocast_cpu_dtype(at::kBFloat16);
+    at::autocast::set_cpu_enabled(true);
+  }
+}
+
+AutocastGuard::~AutocastGuard() {
+  if (!enabled_) return;
+  if (cuda_) {
+    at::autocast::set_enabled(previous_);
+    at::autocast::set_autocast_gpu_dtype(previous_type_);
+  } else {
+    at::autocast::set_cpu_enabled(previous_);
+    at::autocast::set_autocast_cpu_dtype(previous_type_);
+  }
+  at::autocast::clear_cache();
+}
+
+bool autocast_enabled(const std::string& name, const std::string& autocast, const torch::Device& device) {
+  if (autocast != "bf16") return false;
+  const std::optional<bool> native = core::cpu_has_native_bf16();  // unknown without /proc/cpuinfo flags
+  if (device.is_cpu() && native.has_value() && !*native) {
+    std::fprintf(stderr,
+                 "%s: warning: train.autocast is bf16 but this CPU has no native bfloat16 (no avx512_bf16 or "
+                 "amx_bf16 in /proc/cpuinfo): oneDNN falls back to reference kernels, measured ~30x slower than "
+                 "float32 (train.autocast: none)\n",
+                 name.c_str());
+  }
+  return true;
 }
 
 namespace {

@@ -1,6 +1,5 @@
 #include "fusiondepth/train/mono_trainer.h"
 
-#include <ATen/autocast_mode.h>
 #include <torch/torch.h>
 
 #include <cstdio>
@@ -14,33 +13,6 @@
 #include "fusiondepth/nets/pose_net.h"
 
 namespace fd::train {
-
-AutocastGuard::AutocastGuard(bool enabled, const torch::Device& device) : enabled_(enabled), cuda_(device.is_cuda()) {
-  if (!enabled_) return;
-  if (cuda_) {
-    previous_ = at::autocast::is_enabled();
-    previous_type_ = at::autocast::get_autocast_gpu_dtype();
-    at::autocast::set_autocast_gpu_dtype(at::kBFloat16);
-    at::autocast::set_enabled(true);
-  } else {
-    previous_ = at::autocast::is_cpu_enabled();
-    previous_type_ = at::autocast::get_autocast_cpu_dtype();
-    at::autocast::set_autocast_cpu_dtype(at::kBFloat16);
-    at::autocast::set_cpu_enabled(true);
-  }
-}
-
-AutocastGuard::~AutocastGuard() {
-  if (!enabled_) return;
-  if (cuda_) {
-    at::autocast::set_enabled(previous_);
-    at::autocast::set_autocast_gpu_dtype(previous_type_);
-  } else {
-    at::autocast::set_cpu_enabled(previous_);
-    at::autocast::set_autocast_cpu_dtype(previous_type_);
-  }
-  at::autocast::clear_cache();
-}
 
 void MonoTrainerOptions::Check() const {
   data.Check();
@@ -90,12 +62,7 @@ TrainResult train_mono(const MonoTrainerOptions& o) {
   core::seed_everything(o.train.seed);
   core::set_num_threads(o.train.threads);
   const auto device = resolve_device(o.train.device);
-  if (o.train.autocast == "bf16" && device.is_cpu() && core::cpu_has_native_bf16() == false) {
-    std::fprintf(stderr,
-                 "train_mono: warning: train.autocast is bf16 but this CPU has no native bfloat16 (no avx512_bf16 "
-                 "or amx_bf16 in /proc/cpuinfo): oneDNN falls back to reference kernels, measured ~30x slower than "
-                 "float32 (train.autocast: none)\n");
-  }
+  const bool bf16 = autocast_enabled("train_mono", o.train.autocast, device);
 
   data::KittiReadOptions read;
   read.require_poses = o.pose.source == "gt";
@@ -145,7 +112,7 @@ TrainResult train_mono(const MonoTrainerOptions& o) {
     std::vector<torch::Tensor> disp;
     losses::MonoLossInputs inputs;
     {
-      AutocastGuard autocast(o.train.autocast == "bf16", device);
+      AutocastGuard autocast(bf16, device);
       disp = depth->forward_disparity(aug.inputs[aug.batch.slot(0)]).disp;  // L_mono trains no uncertainty
       for (auto& d : disp) d = d.to(torch::kFloat32);
       inputs = mono_loss_inputs(aug, sources, disp, o.pose.source, pose ? pose.get() : nullptr);

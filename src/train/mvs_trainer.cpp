@@ -17,8 +17,6 @@ void MvsTrainerOptions::Check() const {
   mvs.Check();
   loss.Check();
   train.Check();
-  FD_CHECK_ARG(train.autocast == "none", "train.autocast is supported by train_mono only so far, got '",
-               train.autocast, "' for train_mvs");
   FD_CHECK_ARG(data.frame_ids.size() >= 2, "data.frame_ids needs at least one source frame besides 0");
   FD_CHECK_ARG(loss.stage_weights.size() == mvs.num_depths.size(), "loss.mvs_stage_weights has ",
                loss.stage_weights.size(), " entries but model.mvs.num_depths has ", mvs.num_depths.size());
@@ -51,6 +49,7 @@ TrainResult train_mvs(const MvsTrainerOptions& o) {
   core::seed_everything(o.train.seed);
   core::set_num_threads(o.train.threads);
   const auto device = resolve_device(o.train.device);
+  const bool bf16 = autocast_enabled("train_mvs", o.train.autocast, device);
   const bool supervised = o.loss.mode == "supervised";
   auto dataset = make_dataset(o.data, o.data.train_sequences, supervised);
   std::unique_ptr<data::Dataset> val_dataset;
@@ -84,7 +83,13 @@ TrainResult train_mvs(const MvsTrainerOptions& o) {
                                                     .size(std::vector<int64_t>{in.ref_image.size(2), in.ref_image.size(3)})
                                                     .mode(torch::kNearest));
     }
-    const auto out = net->forward(in.ref_image, in.src_images, in.K, in.src_from_ref);
+    nets::MvsOutput out;
+    {
+      // train.autocast: the feature pyramid and the cost regularisation in bfloat16, the rest of the
+      // network and the loss in float32 (CascadeMvsNet keeps them so itself).
+      AutocastGuard autocast(bf16, device);
+      out = net->forward(in.ref_image, in.src_images, in.K, in.src_from_ref);
+    }
     const auto loss = losses::mvs_loss(out, in, o.loss);
     StepOutput step;
     step.loss = loss.total;

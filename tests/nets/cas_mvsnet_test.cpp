@@ -12,6 +12,7 @@
 #include "fusiondepth/geometry/se3.h"
 #include "fusiondepth/nets/cas_mvsnet.h"
 #include "fusiondepth/nets/options.h"
+#include "fusiondepth/train/loop.h"
 #include "test_utils.h"
 
 namespace fd::nets {
@@ -309,6 +310,62 @@ TEST(CascadeMvsNet, GradientsReachThePyramidTheRegulariserAndTheHead) {
   EXPECT_TRUE(feature);
   EXPECT_TRUE(cost_reg);
   EXPECT_TRUE(head);
+}
+
+// train.autocast: bf16 runs the pyramid and the cost regularisation in bfloat16 and the geometry,
+// softmax, regression, entropy and f_u in float32: every output is float32 and valid (a bfloat16
+// softmax would miss a sum of 1 by ~1e-3), the first stage's hypotheses (no network in them) are the
+// float32 run's bit for bit, the last stage's depth differs from it (the convolutions did run in
+// bfloat16) by little, and the gradients reach the weights in float32.
+TEST(CascadeMvsNet, Bf16AutocastKeepsTheGeometryInFloat32) {
+  const auto o = tiny_options();
+  CascadeMvsNet net(o);
+  net->train();  // batch statistics: a fresh network's running ones give a flat first-stage cost
+  const int64_t b = 2, H = 32, W = 64;
+  auto K = batch_K(40.0, 40.0, 31.5, 15.5).expand({b, -1, -1}).contiguous();
+  torch::manual_seed(3);
+  auto ref = torch::rand({b, 3, H, W});
+  const std::vector<torch::Tensor> srcs = {torch::rand({b, 3, H, W})};
+  const std::vector<torch::Tensor> poses = {
+      geometry::translation_pose(row3(0.3, 0.0, 0.0)).expand({b, -1, -1}).contiguous()};
+  MvsOutput f32, bf16;
+  {
+    torch::NoGradGuard no_grad;
+    f32 = net->forward(ref, srcs, K, poses);
+    train::AutocastGuard autocast(true, torch::Device(torch::kCPU));
+    bf16 = net->forward(ref, srcs, K, poses);
+  }
+  expect_valid_output(bf16, o, b, H, W);
+  for (size_t k = 0; k < bf16.stages.size(); ++k) {
+    const auto& st = bf16.stages[k];
+    for (const auto* t :
+         {&st.depth, &st.probability, &st.hypotheses, &st.entropy, &st.log_var, &st.confidence}) {
+      EXPECT_EQ(t->scalar_type(), torch::kFloat32) << "stage " << k;
+    }
+  }
+  EXPECT_TRUE(torch::equal(bf16.stages[0].hypotheses, f32.stages[0].hypotheses));
+  const auto diff = (bf16.stages.back().depth - f32.stages.back().depth).abs();
+  EXPECT_GT(diff.max().item<double>(), 0.0) << "the convolutions did not run in bfloat16";
+  // Depth lies in [2, 80]: bfloat16 logits (8 bits of mantissa) move it by a fraction of that.
+  EXPECT_LT(diff.mean().item<double>(), 0.02 * (o.depth_max - o.depth_min));
+
+  torch::Tensor loss;
+  {
+    train::AutocastGuard autocast(true, torch::Device(torch::kCPU));
+    const auto out = net->forward(ref, srcs, K, poses);
+    loss = out.stages.back().depth.mean() + out.stages.back().log_var.mean();
+  }
+  EXPECT_EQ(loss.scalar_type(), torch::kFloat32);
+  loss.backward();
+  int with_grad = 0;
+  for (const auto& item : net->named_parameters()) {
+    const auto& grad = item.value().grad();
+    if (!grad.defined()) continue;
+    ++with_grad;
+    EXPECT_EQ(grad.scalar_type(), torch::kFloat32) << item.key();
+    EXPECT_TRUE(torch::isfinite(grad).all().item<bool>()) << item.key();
+  }
+  EXPECT_GT(with_grad, 0);
 }
 
 TEST(CascadeMvsNet, WithoutUncertaintyAndBadInputs) {

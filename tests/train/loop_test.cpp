@@ -1,4 +1,5 @@
 #include <gtest/gtest.h>
+#include <ATen/autocast_mode.h>
 #include <torch/torch.h>
 
 #include <algorithm>
@@ -7,6 +8,7 @@
 #include <filesystem>
 #include <sstream>
 
+#include "fusiondepth/core/runtime.h"
 #include "fusiondepth/core/signals.h"
 #include "fusiondepth/io/text.h"
 #include "fusiondepth/train/adam.h"
@@ -18,6 +20,35 @@ namespace {
 
 using fd::testing::error_of;
 using fd::testing::temp_dir;
+
+// train.autocast: bf16 turns autocast on; the one-line warning appears exactly where /proc/cpuinfo
+// says this CPU has no native bfloat16 (and never for none). The guard restores the state.
+TEST(Autocast, EnabledForBf16WarnsOnlyWithoutNativeBfloat16) {
+  const torch::Device cpu(torch::kCPU);
+  ::testing::internal::CaptureStderr();
+  EXPECT_FALSE(autocast_enabled("train_x", "none", cpu));
+  EXPECT_EQ(::testing::internal::GetCapturedStderr(), "");
+  ::testing::internal::CaptureStderr();
+  EXPECT_TRUE(autocast_enabled("train_x", "bf16", cpu));
+  const auto warning = ::testing::internal::GetCapturedStderr();
+  const auto native = core::cpu_has_native_bf16();
+  if (native.has_value() && !*native) {
+    EXPECT_NE(warning.find("train_x: warning: train.autocast is bf16 but this CPU has no native bfloat16"),
+              std::string::npos)
+        << warning;
+  } else {
+    EXPECT_EQ(warning, "");
+  }
+  ASSERT_FALSE(at::autocast::is_cpu_enabled());
+  {
+    AutocastGuard on(true, cpu);
+    EXPECT_TRUE(at::autocast::is_cpu_enabled());
+    EXPECT_EQ(torch::mm(torch::ones({2, 2}), torch::ones({2, 2})).scalar_type(), torch::kBFloat16);
+    AutocastGuard off(false, cpu);
+    EXPECT_TRUE(at::autocast::is_cpu_enabled());
+  }
+  EXPECT_FALSE(at::autocast::is_cpu_enabled());
+}
 
 // Samples carry their index as a 1x1 "image".
 class TinyDataset : public data::Dataset {

@@ -9,6 +9,7 @@
 #include "fusiondepth/geometry/projection.h"
 #include "fusiondepth/losses/mvs_loss.h"
 #include "fusiondepth/nets/cas_mvsnet.h"
+#include "fusiondepth/train/checkpoint.h"
 #include "fusiondepth/train/mvs_trainer.h"
 #include "test_utils.h"
 
@@ -93,6 +94,44 @@ TEST(DtuDataset, ReadsTheSyntheticIndoorLayoutConsistently) {
   // A malformed cam file names itself.
   fd::testing::write_text(dir + "/bad_cam.txt", "extrinsic\n1 0 0\n");
   EXPECT_NE(error_of([&] { data::read_dtu_camera(dir + "/bad_cam.txt"); }).find("bad_cam.txt"), std::string::npos);
+}
+
+// train.autocast = bf16 (the pyramid and the cost regularisation in bfloat16): the run trains with
+// finite losses and the checkpoint's weights stay float32.
+TEST(TrainMvs, Bf16AutocastTrainsInFloat32Weights) {
+  const auto dir = temp_dir();
+  data::SyntheticOptions so;
+  so.sequences = {"00"};
+  so.frames = 4;
+  so.height = 32;
+  so.width = 96;
+  so.seed = 5;
+  so.velodyne = false;
+  data::make_synthetic(dir + "/data", so);
+  MvsTrainerOptions o;
+  o.data.root = dir + "/data";
+  o.data.height = 32;
+  o.data.width = 96;
+  o.data.train_sequences = {"00"};
+  o.data.num_workers = 0;
+  o.mvs.num_depths = {8, 4, 2};
+  o.mvs.depth_min = 1;
+  o.mvs.depth_max = 100;
+  o.train.out_dir = dir + "/run";
+  o.train.batch_size = 1;
+  o.train.num_steps = 2;
+  o.train.checkpoint_every = 0;
+  o.train.val_every = 0;
+  o.train.device = "cpu";
+  o.train.autocast = "bf16";
+  const auto r = train_mvs(o);
+  EXPECT_EQ(r.steps, 2);
+  EXPECT_EQ(r.skipped_steps, 0);
+  EXPECT_TRUE(std::isfinite(r.final_loss));
+  nets::CascadeMvsNet net(o.mvs);
+  NamedModules named{{"mvs", net.get()}};
+  load_checkpoint(r.checkpoint, named, nullptr);
+  for (const auto& p : net->parameters()) ASSERT_EQ(p.scalar_type(), torch::kFloat32);
 }
 
 TEST(TrainMvs, TinySelfSupervisedRunTrainsAndEvaluates) {

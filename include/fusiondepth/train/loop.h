@@ -59,4 +59,25 @@ void clear_gradients(const std::vector<torch::Tensor>& parameters);
 // "auto" -> CUDA when available, else CPU; "cpu"; "cuda"; "cuda:N".
 torch::Device resolve_device(const std::string& device);
 
+// Enables autocast to bfloat16 on `device`'s type for its lifetime when `enabled` (restoring the
+// previous state and clearing the cast cache afterwards); a no-op otherwise.
+class AutocastGuard {
+ public:
+  AutocastGuard(bool enabled, const torch::Device& device);
+  ~AutocastGuard();
+  AutocastGuard(const AutocastGuard&) = delete;
+  AutocastGuard& operator=(const AutocastGuard&) = delete;
+
+ private:
+  bool enabled_ = false;
+  bool cuda_ = false;
+  bool previous_ = false;
+  c10::ScalarType previous_type_ = c10::ScalarType::Undefined;
+};
+
+// train.autocast for the trainer `name` on `device`: true for bf16. On a CPU without native
+// bfloat16 (no avx512_bf16 / amx_bf16) it also prints one warning line: oneDNN's reference kernels
+// ran the mono step ~30x slower than float32 there.
+bool autocast_enabled(const std::string& name, const std::string& autocast, const torch::Device& device);
+
 }  // namespace fd::train

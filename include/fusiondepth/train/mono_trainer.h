@@ -20,22 +20,6 @@ class PoseNetImpl;
 
 namespace fd::train {
 
-// Enables autocast to bfloat16 on `device`'s type for its lifetime when `enabled` (restoring the
-// previous state and clearing the cast cache afterwards); a no-op otherwise.
-class AutocastGuard {
- public:
-  AutocastGuard(bool enabled, const torch::Device& device);
-  ~AutocastGuard();
-  AutocastGuard(const AutocastGuard&) = delete;
-  AutocastGuard& operator=(const AutocastGuard&) = delete;
-
- private:
-  bool enabled_ = false;
-  bool cuda_ = false;
-  bool previous_ = false;
-  c10::ScalarType previous_type_ = c10::ScalarType::Undefined;
-};
-
 struct MonoTrainerOptions {
   data::DatasetOptions data;
   data::AugmentOptions augment;
