@@ -25,6 +25,10 @@ constexpr double kBaseIntervals = 192.0;
 // Source-camera depth below which a warped point counts as behind the camera (sampled as zero).
 constexpr double kMinWarpDepth = 1e-6;
 
+// The autocast dispatch keys: excluded where the network's geometry must stay float32 under
+// train.autocast (a bfloat16 matmul would move the warped pixels by up to a pixel).
+const c10::DispatchKeySet kAutocastKeys({c10::DispatchKey::AutocastCPU, c10::DispatchKey::AutocastCUDA});
+
 void check_sampling(int64_t d, double dmin, double dmax, const std::string& sampling) {
   FD_CHECK_ARG(sampling == "inverse" || sampling == "uniform",
                "depth hypothesis sampling must be 'inverse' or 'uniform', got '", sampling, "'");
@@ -276,14 +280,14 @@ MvsOutput CascadeMvsNetImpl::forward(const torch::Tensor& ref_image,
   std::vector<torch::Tensor> views = {ref_image};
   views.insert(views.end(), src_images.begin(), src_images.end());
   // Under autocast (train.autocast: bf16) only the convolutions run in reduced precision: the
-  // feature pyramid and the cost regularisation. The warps, the variance (a difference of two
-  // sums), the softmax, the regression, the entropy and f_u stay float32.
+  // feature pyramid and the cost regularisation's 3D convolutions (LibTorch 1.13's autocast runs
+  // its transposed ones in float32). The warps, the variance (a difference of two sums), the
+  // softmax, the regression, the entropy and f_u stay float32.
   const bool autocast = at::autocast::is_cpu_enabled() || at::autocast::is_enabled();
   auto features = feature_->forward(normalize_image(torch::cat(views, 0)));
   if (autocast) {
     for (auto& f : features) f = f.to(torch::kFloat32);
   }
-  const c10::DispatchKeySet autocast_keys({c10::DispatchKey::AutocastCPU, c10::DispatchKey::AutocastCUDA});
 
   MvsOutput out;
   torch::Tensor prev_depth;
@@ -297,7 +301,7 @@ MvsOutput CascadeMvsNetImpl::forward(const torch::Tensor& ref_image,
     MvsStageOutput stage;
     torch::Tensor variance;
     {
-      c10::impl::ExcludeDispatchKeyGuard no_autocast(autocast_keys);
+      c10::impl::ExcludeDispatchKeyGuard no_autocast(kAutocastKeys);
       if (k == 0) {
         stage.hypotheses = depth_hypotheses_initial(B, d, h, w, options_.depth_min,
                                                     options_.depth_max, options_.sampling,
@@ -328,7 +332,7 @@ MvsOutput CascadeMvsNetImpl::forward(const torch::Tensor& ref_image,
     }
 
     auto cost = cost_reg_[k]->forward(variance).squeeze(1);  // [B,D,h,w]
-    c10::impl::ExcludeDispatchKeyGuard no_autocast(autocast_keys);
+    c10::impl::ExcludeDispatchKeyGuard no_autocast(kAutocastKeys);
     if (autocast) cost = cost.to(torch::kFloat32);
     stage.probability = torch::softmax(cost, 1);
     stage.depth = regress_depth(stage.probability, stage.hypotheses);
@@ -404,6 +408,7 @@ torch::Tensor homography_warp(const torch::Tensor& src_feature, const torch::Ten
   check_matrices(src_from_ref, b, "homography_warp: src_from_ref");
   const int64_t d = hypotheses.size(1), h = hypotheses.size(2), w = hypotheses.size(3);
   const auto dtype = src_feature.scalar_type();
+  c10::impl::ExcludeDispatchKeyGuard no_autocast(kAutocastKeys);  // the geometry in the input's dtype
 
   // P = K_src * src_from_ref * K_ref^-1 maps (d u, d v, d, 1) to the source's homogeneous pixel.
   auto P = torch::bmm(torch::bmm(K_src.to(torch::kFloat64), src_from_ref.to(torch::kFloat64)),

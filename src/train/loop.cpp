@@ -70,17 +70,19 @@ AutocastGuard::~AutocastGuard() {
   at::autocast::clear_cache();
 }
 
+std::string bf16_warning(const std::string& name, const std::string& autocast, const torch::Device& device,
+                         std::optional<bool> native_bf16) {
+  if (autocast != "bf16" || !device.is_cpu() || !native_bf16.has_value() || *native_bf16) return "";
+  return name +
+         ": warning: train.autocast is bf16 but this CPU has no native bfloat16 (no avx512_bf16 or amx_bf16 in "
+         "/proc/cpuinfo): oneDNN falls back to reference kernels, measured ~30x slower than float32 "
+         "(train.autocast: none)\n";
+}
+
 bool autocast_enabled(const std::string& name, const std::string& autocast, const torch::Device& device) {
-  if (autocast != "bf16") return false;
-  const std::optional<bool> native = core::cpu_has_native_bf16();  // unknown without /proc/cpuinfo flags
-  if (device.is_cpu() && native.has_value() && !*native) {
-    std::fprintf(stderr,
-                 "%s: warning: train.autocast is bf16 but this CPU has no native bfloat16 (no avx512_bf16 or "
-                 "amx_bf16 in /proc/cpuinfo): oneDNN falls back to reference kernels, measured ~30x slower than "
-                 "float32 (train.autocast: none)\n",
-                 name.c_str());
-  }
-  return true;
+  const auto warning = bf16_warning(name, autocast, device, core::cpu_has_native_bf16());
+  if (!warning.empty()) std::fputs(warning.c_str(), stderr);
+  return autocast == "bf16";
 }
 
 namespace {

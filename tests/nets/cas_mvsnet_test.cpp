@@ -3,6 +3,7 @@
 
 #include <cmath>
 #include <cstdint>
+#include <set>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -312,12 +313,31 @@ TEST(CascadeMvsNet, GradientsReachThePyramidTheRegulariserAndTheHead) {
   EXPECT_TRUE(head);
 }
 
-// train.autocast: bf16 runs the pyramid and the cost regularisation in bfloat16 and the geometry,
-// softmax, regression, entropy and f_u in float32: every output is float32 and valid (a bfloat16
-// softmax would miss a sum of 1 by ~1e-3), the first stage's hypotheses (no network in them) are the
-// float32 run's bit for bit, the last stage's depth differs from it (the convolutions did run in
-// bfloat16) by little, and the gradients reach the weights in float32.
-TEST(CascadeMvsNet, Bf16AutocastKeepsTheGeometryInFloat32) {
+// The plane-sweep warp keeps its geometry in the feature's dtype under autocast: the same bits as
+// without (a bfloat16 matmul of the rays would move the samples by up to a pixel).
+TEST(CascadeMvsWarp, AutocastLeavesTheWarpInFloat32) {
+  torch::manual_seed(5);
+  auto feature = torch::rand({1, 4, 12, 20});
+  auto K = batch_K(17.3, 17.9, 9.7, 5.3);
+  auto pose = geometry::pose_from_axis_angle(torch::tensor({{0.03f, -0.05f, 0.02f}}),
+                                             torch::tensor({{0.31f, -0.07f, 0.13f}}), false);
+  auto hyp = planes({2.7, 5.3, 11.9}, 12, 20);
+  const auto plain = homography_warp(feature, K, K, pose, hyp);
+  torch::Tensor cast;
+  {
+    train::AutocastGuard autocast(true, torch::Device(torch::kCPU));
+    ASSERT_EQ(torch::matmul(K, K).scalar_type(), torch::kBFloat16);  // autocast is on
+    cast = homography_warp(feature, K, K, pose, hyp);
+  }
+  EXPECT_EQ(cast.scalar_type(), torch::kFloat32);
+  EXPECT_TRUE(torch::equal(cast, plain));
+}
+
+// train.autocast: bf16 runs the pyramid and the cost regularisation's convolutions in bfloat16
+// and the rest in float32: every output is float32 and valid (a bfloat16 softmax would miss a sum
+// of 1 by ~1e-3), the depth differs from the float32 run's (the convolutions did run in bfloat16)
+// by little, and every stage's gradient reaches the pyramid, the regulariser and the head.
+TEST(CascadeMvsNet, Bf16AutocastRunsTheConvolutionsInBf16AndTheRestInFloat32) {
   const auto o = tiny_options();
   CascadeMvsNet net(o);
   net->train();  // batch statistics: a fresh network's running ones give a flat first-stage cost
@@ -343,29 +363,30 @@ TEST(CascadeMvsNet, Bf16AutocastKeepsTheGeometryInFloat32) {
       EXPECT_EQ(t->scalar_type(), torch::kFloat32) << "stage " << k;
     }
   }
-  EXPECT_TRUE(torch::equal(bf16.stages[0].hypotheses, f32.stages[0].hypotheses));
   const auto diff = (bf16.stages.back().depth - f32.stages.back().depth).abs();
   EXPECT_GT(diff.max().item<double>(), 0.0) << "the convolutions did not run in bfloat16";
   // Depth lies in [2, 80]: bfloat16 logits (8 bits of mantissa) move it by a fraction of that.
   EXPECT_LT(diff.mean().item<double>(), 0.02 * (o.depth_max - o.depth_min));
 
-  torch::Tensor loss;
+  torch::Tensor loss = torch::zeros({});
   {
     train::AutocastGuard autocast(true, torch::Device(torch::kCPU));
     const auto out = net->forward(ref, srcs, K, poses);
-    loss = out.stages.back().depth.mean() + out.stages.back().log_var.mean();
+    for (const auto& st : out.stages) loss = loss + st.depth.mean() + st.log_var.mean();
   }
   EXPECT_EQ(loss.scalar_type(), torch::kFloat32);
   loss.backward();
-  int with_grad = 0;
+  std::set<std::string> reached;
   for (const auto& item : net->named_parameters()) {
     const auto& grad = item.value().grad();
     if (!grad.defined()) continue;
-    ++with_grad;
-    EXPECT_EQ(grad.scalar_type(), torch::kFloat32) << item.key();
     EXPECT_TRUE(torch::isfinite(grad).all().item<bool>()) << item.key();
+    if (grad.abs().sum().item<double>() > 0) reached.insert(item.key().substr(0, item.key().find('.')));
   }
-  EXPECT_GT(with_grad, 0);
+  for (const char* module : {"feature", "cost_reg_0", "cost_reg_1", "cost_reg_2", "uncertainty_0",
+                             "uncertainty_1", "uncertainty_2"}) {
+    EXPECT_EQ(reached.count(module), 1u) << module;
+  }
 }
 
 TEST(CascadeMvsNet, WithoutUncertaintyAndBadInputs) {

@@ -21,24 +21,28 @@ namespace {
 using fd::testing::error_of;
 using fd::testing::temp_dir;
 
-// train.autocast: bf16 turns autocast on; the one-line warning appears exactly where /proc/cpuinfo
-// says this CPU has no native bfloat16 (and never for none). The guard restores the state.
+// train.autocast: bf16 turns autocast on; the one-line warning is for a CPU that /proc/cpuinfo says
+// lacks native bfloat16 only (not for none, a CUDA device or an unknown CPU), and this machine gets
+// it exactly when its own cpuinfo says so. The guard turns autocast on and restores the state.
 TEST(Autocast, EnabledForBf16WarnsOnlyWithoutNativeBfloat16) {
-  const torch::Device cpu(torch::kCPU);
+  const torch::Device cpu(torch::kCPU), cuda(torch::kCUDA, 0);
+  const std::string line =
+      "train_x: warning: train.autocast is bf16 but this CPU has no native bfloat16 (no avx512_bf16 or amx_bf16 "
+      "in /proc/cpuinfo): oneDNN falls back to reference kernels, measured ~30x slower than float32 "
+      "(train.autocast: none)\n";
+  EXPECT_EQ(bf16_warning("train_x", "bf16", cpu, false), line);
+  EXPECT_EQ(bf16_warning("train_x", "bf16", cpu, true), "");
+  EXPECT_EQ(bf16_warning("train_x", "bf16", cpu, std::nullopt), "");
+  EXPECT_EQ(bf16_warning("train_x", "bf16", cuda, false), "");
+  EXPECT_EQ(bf16_warning("train_x", "none", cpu, false), "");
+
   ::testing::internal::CaptureStderr();
   EXPECT_FALSE(autocast_enabled("train_x", "none", cpu));
   EXPECT_EQ(::testing::internal::GetCapturedStderr(), "");
   ::testing::internal::CaptureStderr();
   EXPECT_TRUE(autocast_enabled("train_x", "bf16", cpu));
-  const auto warning = ::testing::internal::GetCapturedStderr();
-  const auto native = core::cpu_has_native_bf16();
-  if (native.has_value() && !*native) {
-    EXPECT_NE(warning.find("train_x: warning: train.autocast is bf16 but this CPU has no native bfloat16"),
-              std::string::npos)
-        << warning;
-  } else {
-    EXPECT_EQ(warning, "");
-  }
+  EXPECT_EQ(::testing::internal::GetCapturedStderr(),
+            bf16_warning("train_x", "bf16", cpu, core::cpu_has_native_bf16()));
   ASSERT_FALSE(at::autocast::is_cpu_enabled());
   {
     AutocastGuard on(true, cpu);

@@ -96,46 +96,9 @@ TEST(DtuDataset, ReadsTheSyntheticIndoorLayoutConsistently) {
   EXPECT_NE(error_of([&] { data::read_dtu_camera(dir + "/bad_cam.txt"); }).find("bad_cam.txt"), std::string::npos);
 }
 
-// train.autocast = bf16 (the pyramid and the cost regularisation in bfloat16): the run trains with
-// finite losses and the checkpoint's weights stay float32.
-TEST(TrainMvs, Bf16AutocastTrainsInFloat32Weights) {
-  const auto dir = temp_dir();
-  data::SyntheticOptions so;
-  so.sequences = {"00"};
-  so.frames = 4;
-  so.height = 32;
-  so.width = 96;
-  so.seed = 5;
-  so.velodyne = false;
-  data::make_synthetic(dir + "/data", so);
-  MvsTrainerOptions o;
-  o.data.root = dir + "/data";
-  o.data.height = 32;
-  o.data.width = 96;
-  o.data.train_sequences = {"00"};
-  o.data.num_workers = 0;
-  o.mvs.num_depths = {8, 4, 2};
-  o.mvs.depth_min = 1;
-  o.mvs.depth_max = 100;
-  o.train.out_dir = dir + "/run";
-  o.train.batch_size = 1;
-  o.train.num_steps = 2;
-  o.train.checkpoint_every = 0;
-  o.train.val_every = 0;
-  o.train.device = "cpu";
-  o.train.autocast = "bf16";
-  const auto r = train_mvs(o);
-  EXPECT_EQ(r.steps, 2);
-  EXPECT_EQ(r.skipped_steps, 0);
-  EXPECT_TRUE(std::isfinite(r.final_loss));
-  nets::CascadeMvsNet net(o.mvs);
-  NamedModules named{{"mvs", net.get()}};
-  load_checkpoint(r.checkpoint, named, nullptr);
-  for (const auto& p : net->parameters()) ASSERT_EQ(p.scalar_type(), torch::kFloat32);
-}
-
-TEST(TrainMvs, TinySelfSupervisedRunTrainsAndEvaluates) {
-  const auto dir = temp_dir();
+// A synthetic set (train sequence 00, test 09; 6 frames of 64x192) in dir/data and the options of
+// a tiny self-supervised run on it into dir/run.
+MvsTrainerOptions tiny_run_options(const std::string& dir) {
   data::SyntheticOptions so;
   so.sequences = {"00", "09"};
   so.frames = 6;
@@ -160,6 +123,31 @@ TEST(TrainMvs, TinySelfSupervisedRunTrainsAndEvaluates) {
   o.train.lr = 1e-3;
   o.train.device = "cpu";
   o.train.threads = 2;
+  return o;
+}
+
+// train.autocast = bf16 (the MVSNet's convolutions in bfloat16): the run trains with finite
+// losses, and its first loss differs from the float32 run's on the same data and seed by rounding
+// only (the loss's own inputs, the float32 warps, are unchanged).
+TEST(TrainMvs, Bf16AutocastTrainsCloseToFloat32) {
+  const auto dir = temp_dir();
+  auto o = tiny_run_options(dir);
+  o.train.num_steps = 1;
+  o.train.checkpoint_every = 0;
+  const auto f32 = train_mvs(o);
+  o.train.out_dir = dir + "/run_bf16";
+  o.train.autocast = "bf16";
+  const auto bf16 = train_mvs(o);
+  EXPECT_EQ(bf16.steps, 1);
+  EXPECT_EQ(bf16.skipped_steps, 0);
+  ASSERT_TRUE(std::isfinite(bf16.final_loss));
+  EXPECT_NE(bf16.final_loss, f32.final_loss) << "autocast had no effect";
+  EXPECT_NEAR(bf16.final_loss, f32.final_loss, 0.05 * std::abs(f32.final_loss));
+}
+
+TEST(TrainMvs, TinySelfSupervisedRunTrainsAndEvaluates) {
+  const auto dir = temp_dir();
+  const auto o = tiny_run_options(dir);
   const auto r = train_mvs(o);
   EXPECT_EQ(r.steps, 3);
   EXPECT_TRUE(std::isfinite(r.final_loss));

@@ -94,7 +94,8 @@ torch::Tensor depth_hypotheses_around(const torch::Tensor& prev_depth, int64_t d
 // [B,D,h,w]), X = d_j K_ref^-1 (u,v,1), Y = src_from_ref X, src pixel = K_src Y / z (pixel centres
 // at integers, grid_sample with align_corners=false), bilinear with zero padding; points with
 // z <= 1e-6 in the source camera give zeros. src_feature: [B,C,hs,ws]; K_src (at (hs,ws)), K_ref
-// (at (h,w)) and src_from_ref: [B,4,4]. Returns [B,C,D,h,w] (differentiable in src_feature).
+// (at (h,w)) and src_from_ref: [B,4,4]. Returns [B,C,D,h,w] (differentiable in src_feature),
+// computed in src_feature's dtype also under autocast.
 torch::Tensor homography_warp(const torch::Tensor& src_feature, const torch::Tensor& K_src,
                               const torch::Tensor& K_ref, const torch::Tensor& src_from_ref,
                               const torch::Tensor& hypotheses);

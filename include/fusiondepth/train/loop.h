@@ -6,6 +6,7 @@
 #include <torch/types.h>
 
 #include <functional>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -75,9 +76,14 @@ class AutocastGuard {
   c10::ScalarType previous_type_ = c10::ScalarType::Undefined;
 };
 
-// train.autocast for the trainer `name` on `device`: true for bf16. On a CPU without native
-// bfloat16 (no avx512_bf16 / amx_bf16) it also prints one warning line: oneDNN's reference kernels
-// ran the mono step ~30x slower than float32 there.
+// train.autocast for the trainer `name` on `device`: true for bf16. It also prints
+// bf16_warning(..., core::cpu_has_native_bf16()) to stderr when that is not empty.
 bool autocast_enabled(const std::string& name, const std::string& autocast, const torch::Device& device);
+
+// The one-line warning (with its newline) for bf16 autocast on a CPU that /proc/cpuinfo says has no
+// native bfloat16 (no avx512_bf16 / amx_bf16: oneDNN's reference kernels ran the mono step ~30x
+// slower than float32 there); empty otherwise, also when `native_bf16` is unknown.
+std::string bf16_warning(const std::string& name, const std::string& autocast, const torch::Device& device,
+                         std::optional<bool> native_bf16);
 
 }  // namespace fd::train

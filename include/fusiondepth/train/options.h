@@ -38,7 +38,8 @@ struct TrainOptions {
   // Stop after this many consecutive steps with a non-finite loss or gradient.
   int max_bad_steps = 10;
   // "none" or "bf16": the networks' forward passes under autocast to bfloat16 (CPU and CUDA);
-  // geometry, losses and the optimiser stay float32. train_mono only for now.
+  // geometry, losses and the optimiser stay float32. train_mono and train_mvs; train_fusion
+  // refuses it.
   std::string autocast = "none";
 
   void Check() const;
