@@ -281,8 +281,10 @@ MvsOutput CascadeMvsNetImpl::forward(const torch::Tensor& ref_image,
   views.insert(views.end(), src_images.begin(), src_images.end());
   // Under autocast (train.autocast: bf16) only the convolutions run in reduced precision: the
   // feature pyramid and the cost regularisation's 3D convolutions (LibTorch 1.13's autocast runs
-  // its transposed ones in float32). The warps, the variance (a difference of two sums), the
-  // softmax, the regression, the entropy and f_u stay float32.
+  // its transposed ones in float32). Their outputs go back to float32, so the hypotheses and the
+  // variance (a difference of two sums: element-wise operations, which autocast leaves alone) are
+  // float32; the warps exclude autocast themselves (homography_warp) and the softmax, regression,
+  // entropy, f_u and confidence below.
   const bool autocast = at::autocast::is_cpu_enabled() || at::autocast::is_enabled();
   auto features = feature_->forward(normalize_image(torch::cat(views, 0)));
   if (autocast) {
@@ -299,37 +301,33 @@ MvsOutput CascadeMvsNetImpl::forward(const torch::Tensor& ref_image,
                                           static_cast<int>(w), static_cast<int>(h))
                    .to(feat.dtype());
     MvsStageOutput stage;
-    torch::Tensor variance;
-    {
-      c10::impl::ExcludeDispatchKeyGuard no_autocast(kAutocastKeys);
-      if (k == 0) {
-        stage.hypotheses = depth_hypotheses_initial(B, d, h, w, options_.depth_min,
-                                                    options_.depth_max, options_.sampling,
-                                                    feat.options());
-      } else {
-        auto prev = F::interpolate(prev_depth.detach(),
-                                   F::InterpolateFuncOptions()
-                                       .size(std::vector<int64_t>{h, w})
-                                       .mode(torch::kBilinear)
-                                       .align_corners(false));
-        stage.hypotheses = depth_hypotheses_around(prev, d, stage_interval(options_, k),
-                                                   options_.depth_min, options_.depth_max,
-                                                   options_.sampling);
-      }
-
-      // Variance over views (eq. of MVSNet): E[f^2] - E[f]^2 with the reference broadcast over D.
-      auto ref_feat = feat.slice(0, 0, B).unsqueeze(2);  // [B,C,1,h,w]
-      auto sum = ref_feat;
-      auto sum_sq = ref_feat.pow(2);
-      for (int64_t s = 1; s < num_views; ++s) {
-        auto warped = homography_warp(feat.slice(0, s * B, (s + 1) * B), K_k, K_k,
-                                      src_from_ref[s - 1], stage.hypotheses);  // [B,C,D,h,w]
-        sum = sum + warped;
-        sum_sq = sum_sq + warped.pow(2);
-      }
-      const double inv_n = 1.0 / static_cast<double>(num_views);
-      variance = sum_sq * inv_n - (sum * inv_n).pow(2);
+    if (k == 0) {
+      stage.hypotheses = depth_hypotheses_initial(B, d, h, w, options_.depth_min,
+                                                  options_.depth_max, options_.sampling,
+                                                  feat.options());
+    } else {
+      auto prev = F::interpolate(prev_depth.detach(),
+                                 F::InterpolateFuncOptions()
+                                     .size(std::vector<int64_t>{h, w})
+                                     .mode(torch::kBilinear)
+                                     .align_corners(false));
+      stage.hypotheses = depth_hypotheses_around(prev, d, stage_interval(options_, k),
+                                                 options_.depth_min, options_.depth_max,
+                                                 options_.sampling);
     }
+
+    // Variance over views (eq. of MVSNet): E[f^2] - E[f]^2 with the reference broadcast over D.
+    auto ref_feat = feat.slice(0, 0, B).unsqueeze(2);  // [B,C,1,h,w]
+    auto sum = ref_feat;
+    auto sum_sq = ref_feat.pow(2);
+    for (int64_t s = 1; s < num_views; ++s) {
+      auto warped = homography_warp(feat.slice(0, s * B, (s + 1) * B), K_k, K_k,
+                                    src_from_ref[s - 1], stage.hypotheses);  // [B,C,D,h,w]
+      sum = sum + warped;
+      sum_sq = sum_sq + warped.pow(2);
+    }
+    const double inv_n = 1.0 / static_cast<double>(num_views);
+    auto variance = sum_sq * inv_n - (sum * inv_n).pow(2);
 
     auto cost = cost_reg_[k]->forward(variance).squeeze(1);  // [B,D,h,w]
     c10::impl::ExcludeDispatchKeyGuard no_autocast(kAutocastKeys);
