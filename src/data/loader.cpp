@@ -77,7 +77,9 @@ Batch DataLoader::load_batch(int64_t batch) const {
   std::vector<Sample> samples;
   samples.reserve(end - begin);
   for (size_t i = begin; i < end; ++i) samples.push_back(dataset_.get(indices_[i]));
-  return collate(samples);
+  Batch out = collate(samples);
+  if (options_.pin_memory && torch::cuda::is_available()) out = out.pinned();
+  return out;
 }
 
 void DataLoader::worker_loop() {

@@ -37,6 +37,16 @@ Batch Batch::to(const torch::Device& device) const {
   return out;
 }
 
+Batch Batch::pinned() const {
+  Batch out = *this;
+  for (auto& t : out.images) t = t.pin_memory();
+  for (auto& t : out.poses) t = t.pin_memory();
+  out.K = K.pin_memory();
+  out.inv_K = inv_K.pin_memory();
+  if (depth.defined()) out.depth = depth.pin_memory();
+  return out;
+}
+
 Batch collate(const std::vector<Sample>& samples) {
   FD_CHECK_ARG(!samples.empty(), "cannot collate an empty batch");
   const auto& first = samples.front();

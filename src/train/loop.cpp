@@ -35,12 +35,26 @@ void clear_gradients(const std::vector<torch::Tensor>& parameters) {
   for (auto p : parameters) p.mutable_grad().reset();
 }
 
-torch::Device resolve_device(const std::string& device) {
-  if (device == "auto") return torch::cuda::is_available() ? torch::Device(torch::kCUDA) : torch::Device(torch::kCPU);
-  if (device == "cpu") return torch::Device(torch::kCPU);
-  FD_CHECK_ARG(torch::cuda::is_available(), "train.device is '", device,
+torch::Device select_device(const std::string& device, int cuda_devices, int local_rank) {
+  FD_CHECK_ARG(cuda_devices >= 0 && local_rank >= 0, "select_device: negative device count or local rank");
+  if (device == "cpu" || (device == "auto" && cuda_devices == 0)) return torch::Device(torch::kCPU);
+  FD_CHECK_ARG(cuda_devices > 0, "train.device is '", device,
                "' but this LibTorch build has no CUDA device available");
-  return torch::Device(device);
+  if (device == "auto" || device == "cuda") {
+    return torch::Device(torch::kCUDA, static_cast<c10::DeviceIndex>(local_rank % cuda_devices));
+  }
+  const bool cuda_n = device.rfind("cuda:", 0) == 0 && device.size() > 5 && device.size() < 9 &&
+                      device.find_first_not_of("0123456789", 5) == std::string::npos;
+  FD_CHECK_ARG(cuda_n, "train.device must be auto, cpu, cuda or cuda:N, got '", device, "'");
+  const int index = std::stoi(device.substr(5));
+  FD_CHECK_ARG(index < cuda_devices, "train.device is '", device, "' but this process sees ", cuda_devices,
+               " CUDA device(s), cuda:0 to cuda:", cuda_devices - 1);
+  return torch::Device(torch::kCUDA, static_cast<c10::DeviceIndex>(index));
+}
+
+torch::Device resolve_device(const std::string& device, int local_rank) {
+  const int visible = torch::cuda::is_available() ? static_cast<int>(torch::cuda::device_count()) : 0;
+  return select_device(device, visible, local_rank);
 }
 
 AutocastGuard::AutocastGuard(bool enabled, const torch::Device& device) : enabled_(enabled), cuda_(device.is_cuda()) {
@@ -200,6 +214,7 @@ TrainResult run_training(TrainLoop& loop) {
   lo.num_workers = loop.num_workers;
   lo.rank = dist.rank();
   lo.world_size = dist.world_size();
+  lo.pin_memory = loop.device.is_cuda();
   data::DataLoader loader(*loop.train_data, lo);
   const int64_t per_epoch = loader.batches_per_epoch();
   FD_CHECK_ARG(per_epoch > 0, loop.name, ": the training set (", loop.train_data->size(),

@@ -84,6 +84,29 @@ TEST(DataLoader, OrderIsDeterministicWhateverTheWorkerCount) {
   EXPECT_EQ(runs[0], runs[2]);
 }
 
+// pin_memory stages each batch in page-locked memory where LibTorch has CUDA (the trainers set it
+// for a CUDA device) and is ignored without: the same batches either way.
+TEST(DataLoader, PinsBatchesOnlyWhereCudaIsAvailable) {
+  CountingDataset dataset(9);
+  std::vector<std::vector<int>> runs;
+  for (bool pin : {false, true}) {
+    LoaderOptions o;
+    o.batch_size = 3;
+    o.num_workers = 2;
+    o.pin_memory = pin;
+    DataLoader loader(dataset, o);
+    loader.start_epoch(0);
+    auto first = loader.next();
+    ASSERT_TRUE(first.has_value());
+    EXPECT_EQ(first->images[0].is_pinned(), pin && torch::cuda::is_available());
+    EXPECT_EQ(first->K.is_pinned(), pin && torch::cuda::is_available());
+    loader.start_epoch(0);
+    runs.push_back(drain(loader));
+  }
+  EXPECT_EQ(runs[0].size(), 9u);
+  EXPECT_EQ(runs[0], runs[1]);
+}
+
 TEST(DataLoader, SkipsBatchesForExactResumeAndKeepsLastWhenAsked) {
   CountingDataset dataset(10);
   LoaderOptions o;

@@ -54,6 +54,39 @@ TEST(Autocast, EnabledForBf16WarnsOnlyWithoutNativeBfloat16) {
   EXPECT_FALSE(at::autocast::is_cpu_enabled());
 }
 
+// Every process of a data-parallel launch takes the GPU of its LOCAL_RANK ("auto"/"cuda"; modulo
+// the visible count, and cuda:0 when each process sees one GPU); "cuda:N" is the same device for
+// all; CPU without CUDA for "auto"; asking for CUDA without one, or past the visible devices, fails
+// naming the value. resolve_device() on this machine agrees with its CUDA count.
+TEST(Devices, EachLocalRankTakesItsOwnGpu) {
+  const torch::Device cpu(torch::kCPU);
+  EXPECT_EQ(select_device("cpu", 4, 3), cpu);
+  EXPECT_EQ(select_device("auto", 0, 0), cpu);
+  EXPECT_EQ(select_device("auto", 0, 3), cpu);
+  for (int rank = 0; rank < 4; ++rank) {
+    EXPECT_EQ(select_device("auto", 4, rank), torch::Device(torch::kCUDA, rank));
+    EXPECT_EQ(select_device("cuda", 4, rank), torch::Device(torch::kCUDA, rank));
+    EXPECT_EQ(select_device("cuda", 1, rank), torch::Device(torch::kCUDA, 0));
+    EXPECT_EQ(select_device("cuda:2", 4, rank), torch::Device(torch::kCUDA, 2));
+  }
+  EXPECT_EQ(select_device("cuda", 2, 3), torch::Device(torch::kCUDA, 1));  // two processes per GPU
+  EXPECT_EQ(select_device("cuda:11", 12), torch::Device(torch::kCUDA, 11));
+  EXPECT_NE(error_of([] { select_device("cuda", 0); }).find("'cuda' but this LibTorch build has no CUDA"),
+            std::string::npos);
+  EXPECT_NE(error_of([] { select_device("cuda:1", 0); }).find("'cuda:1'"), std::string::npos);
+  EXPECT_NE(error_of([] { select_device("cuda:2", 2); }).find("'cuda:2' but this process sees 2 CUDA device(s), "
+                                                            "cuda:0 to cuda:1"),
+            std::string::npos);
+  EXPECT_NE(error_of([] { select_device("gpu", 2); }).find("train.device must be auto, cpu, cuda or cuda:N, got 'gpu'"),
+            std::string::npos);
+  EXPECT_NE(error_of([] { select_device("cuda:99999", 2); }).find("got 'cuda:99999'"), std::string::npos);
+  EXPECT_NE(error_of([] { select_device("cuda", 2, -1); }).find("negative"), std::string::npos);
+
+  const int visible = torch::cuda::is_available() ? static_cast<int>(torch::cuda::device_count()) : 0;
+  EXPECT_EQ(resolve_device("auto", 1), select_device("auto", visible, 1));
+  EXPECT_EQ(resolve_device("cpu"), cpu);
+}
+
 // Samples carry their index as a 1x1 "image".
 class TinyDataset : public data::Dataset {
  public:

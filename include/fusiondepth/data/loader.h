@@ -34,6 +34,10 @@ struct LoaderOptions {
   // Distributed sharding: this process's rank and the number of processes.
   int rank = 0;
   int world_size = 1;
+  // Page-lock each batch's tensors as it is assembled (in the worker threads), so that copying it
+  // to a CUDA device (Batch::to, non_blocking) is asynchronous. Ignored where LibTorch sees no
+  // CUDA device (nothing to stage for). The trainers set it when they train on CUDA.
+  bool pin_memory = false;
 
   void Check() const;
 };

@@ -39,6 +39,8 @@ struct Batch {
   torch::Tensor src_from_tgt(int frame_id) const;
   // Copy with every tensor on `device` (non_blocking where possible).
   Batch to(const torch::Device& device) const;
+  // Copy with every tensor in page-locked host memory (needs a CUDA-enabled LibTorch).
+  Batch pinned() const;
 };
 
 // Stacks samples with identical frame ids and image sizes; throws otherwise.

@@ -57,8 +57,18 @@ TrainResult run_training(TrainLoop& loop);
 // (its weights stay as they were, as with a zero gradient).
 void clear_gradients(const std::vector<torch::Tensor>& parameters);
 
-// "auto" -> CUDA when available, else CPU; "cpu"; "cuda"; "cuda:N".
-torch::Device resolve_device(const std::string& device);
+// The device for train.device (or an evaluation's device key) with `cuda_devices` CUDA devices
+// visible: "cpu"; "auto" -> CPU without CUDA, else as "cuda"; "cuda" -> cuda:(local_rank modulo
+// cuda_devices), so that each process of a data-parallel launch on one machine takes its own GPU
+// (LOCAL_RANK; with CUDA_VISIBLE_DEVICES narrowed to one GPU per process, cuda:0); "cuda:N" ->
+// exactly that device, for every process. Throws naming the value when CUDA is asked for and
+// there is none, or N is not a visible device.
+torch::Device select_device(const std::string& device, int cuda_devices, int local_rank = 0);
+
+// select_device() with this process's visible CUDA devices. Trainers pass the launch's
+// LOCAL_RANK (distributed_options_from_environment()); evaluation and inference run as one
+// process (local rank 0).
+torch::Device resolve_device(const std::string& device, int local_rank = 0);
 
 // Enables autocast to bfloat16 on `device`'s type for its lifetime when `enabled` (restoring the
 // previous state and clearing the cast cache afterwards); a no-op otherwise.
