@@ -24,7 +24,10 @@ namespace fd::eval::detail {
 
 using FuserClock = std::chrono::steady_clock;
 
-inline double seconds_since(FuserClock::time_point t0) {
+// Seconds since t0, including the work queued on `device` (CUDA kernels run asynchronously: waits
+// for them; callers that have already read the results back pass none).
+inline double seconds_since(FuserClock::time_point t0, const torch::Device& device = torch::kCPU) {
+  if (device.is_cuda()) torch::cuda::synchronize(device.index());
   return std::chrono::duration<double>(FuserClock::now() - t0).count();
 }
 
@@ -68,7 +71,7 @@ struct Fuser {
     torch::NoGradGuard no_grad;
     const auto t0 = FuserClock::now();
     auto e = nets::depth_estimate(depth->forward(image), options.depth);
-    seconds_mono += seconds_since(t0);
+    seconds_mono += seconds_since(t0, device);
     return {e.depth, e.inv_depth_std};
   }
 
@@ -78,11 +81,11 @@ struct Fuser {
     std::tie(p.mono_depth, p.mono_std) = mono(batch.image(0));
     auto t0 = FuserClock::now();
     const auto depths = fusion::run_mvs(*mvs, batch, runs, options.fusion.mvs_batch);
-    seconds_mvs += seconds_since(t0);
+    seconds_mvs += seconds_since(t0, device);
     t0 = FuserClock::now();
     p.observations = fusion::observe(batch, runs, depths, options.fusion);
     p.fused = fusion::fuse(p.mono_depth, p.mono_std, p.observations, options.fusion.filter, options.align_scale());
-    seconds_fusion += seconds_since(t0);
+    seconds_fusion += seconds_since(t0, device);
     p.mvs_depth = depths[mvs_reference];
     return p;
   }

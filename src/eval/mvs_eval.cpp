@@ -84,6 +84,7 @@ MvsEvalResult evaluate_mvs(const MvsEvalOptions& o) {
       torch::NoGradGuard no_grad;
       out = net->forward(batch.image(0), sources, batch.K, poses);
     }
+    if (device.is_cuda()) torch::cuda::synchronize(device.index());  // asynchronous kernels
     seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     const auto& last = out.stages.back();
     // Inverse depth is resized to the GT size, as for the monocular model.

@@ -67,9 +67,20 @@ void save_checkpoint(const std::string& path, const NamedModules& modules,
 TrainState load_checkpoint(const std::string& path, const NamedModules& modules,
                            torch::optim::Optimizer* optimizer) {
   FD_CHECK_FILE(std::filesystem::exists(path), "checkpoint not found: ", path);
+  // Tensors load onto the modules' device, not the one they were saved from: rank 0 saved on its
+  // GPU, and LibTorch's try_read would otherwise move an existing parameter (set_data) to that
+  // device; a CUDA checkpoint on a machine without CUDA could not be read at all.
+  torch::Device device(torch::kCPU);
+  for (const auto& [name, module] : modules) {
+    const auto parameters = module->parameters();
+    if (!parameters.empty()) {
+      device = parameters.front().device();
+      break;
+    }
+  }
   torch::serialize::InputArchive archive;
   try {
-    archive.load_from(path);
+    archive.load_from(path, device);
   } catch (const std::exception&) {
     FD_CHECK_FILE(false, "cannot read checkpoint ", path, " (corrupt or not a fusiondepth checkpoint)");
   }
@@ -106,7 +117,7 @@ TrainState load_checkpoint(const std::string& path, const NamedModules& modules,
     FD_CHECK_FILE(archive.try_read("optimizer", sub), "checkpoint ", path, " has no optimiser state");
     optimizer->load(sub);
     at::Generator generator = at::detail::getDefaultCPUGenerator();
-    generator.set_state(read_scalar("state.cpu_rng"));
+    generator.set_state(read_scalar("state.cpu_rng").cpu());
   }
   return state;
 }

@@ -119,7 +119,9 @@ class ObservationStore {
         rows[static_cast<size_t>(missing[k])] = row;
       }
     }
-    return torch::cat(rows, 0).to(batch.K.device());
+    // Cached rows load on the CPU, computed ones are on the batch's device: one device for cat.
+    for (auto& row : rows) row = row.to(batch.K.device());
+    return torch::cat(rows, 0);
   }
 
   int64_t computed() const { return computed_; }

@@ -1,6 +1,7 @@
 #include "fusiondepth/train/loop.h"
 
 #include <ATen/autocast_mode.h>
+#include <ATen/detail/CUDAHooksInterface.h>
 #include <torch/torch.h>
 
 #include <fcntl.h>
@@ -86,7 +87,13 @@ AutocastGuard::~AutocastGuard() {
 
 std::string bf16_warning(const std::string& name, const std::string& autocast, const torch::Device& device,
                          std::optional<bool> native_bf16) {
-  if (autocast != "bf16" || !device.is_cpu() || !native_bf16.has_value() || *native_bf16) return "";
+  if (autocast != "bf16" || !native_bf16.has_value() || *native_bf16) return "";
+  if (device.is_cuda()) {
+    return name +
+           ": warning: train.autocast is bf16 but LibTorch has no cuDNN bfloat16 convolutions on this GPU "
+           "(compute capability below 8.0): they fall back to slow kernels (train.autocast: none)\n";
+  }
+  if (!device.is_cpu()) return "";
   return name +
          ": warning: train.autocast is bf16 but this CPU has no native bfloat16 (no avx512_bf16 or amx_bf16 in "
          "/proc/cpuinfo): oneDNN falls back to reference kernels, measured ~30x slower than float32 "
@@ -94,9 +101,13 @@ std::string bf16_warning(const std::string& name, const std::string& autocast, c
 }
 
 bool autocast_enabled(const std::string& name, const std::string& autocast, const torch::Device& device) {
-  const auto warning = bf16_warning(name, autocast, device, core::cpu_has_native_bf16());
+  if (autocast != "bf16") return false;
+  const std::optional<bool> native =
+      device.is_cuda() ? std::optional<bool>(at::detail::getCUDAHooks().supportsBFloat16ConvolutionWithCuDNNv8())
+                       : core::cpu_has_native_bf16();
+  const auto warning = bf16_warning(name, autocast, device, native);
   if (!warning.empty()) std::fputs(warning.c_str(), stderr);
-  return autocast == "bf16";
+  return true;
 }
 
 namespace {

@@ -22,8 +22,9 @@ using fd::testing::error_of;
 using fd::testing::temp_dir;
 
 // train.autocast: bf16 turns autocast on; the one-line warning is for a CPU that /proc/cpuinfo says
-// lacks native bfloat16 only (not for none, a CUDA device or an unknown CPU), and this machine gets
-// it exactly when its own cpuinfo says so. The guard turns autocast on and restores the state.
+// lacks native bfloat16 or a GPU without cuDNN bfloat16 convolutions only (not for none, a capable
+// device or an unknown CPU), and this machine gets it exactly when its own cpuinfo says so. The
+// guard turns autocast on and restores the state.
 TEST(Autocast, EnabledForBf16WarnsOnlyWithoutNativeBfloat16) {
   const torch::Device cpu(torch::kCPU), cuda(torch::kCUDA, 0);
   const std::string line =
@@ -33,7 +34,12 @@ TEST(Autocast, EnabledForBf16WarnsOnlyWithoutNativeBfloat16) {
   EXPECT_EQ(bf16_warning("train_x", "bf16", cpu, false), line);
   EXPECT_EQ(bf16_warning("train_x", "bf16", cpu, true), "");
   EXPECT_EQ(bf16_warning("train_x", "bf16", cpu, std::nullopt), "");
-  EXPECT_EQ(bf16_warning("train_x", "bf16", cuda, false), "");
+  EXPECT_EQ(bf16_warning("train_x", "bf16", cuda, true), "");
+  EXPECT_EQ(bf16_warning("train_x", "bf16", cuda, std::nullopt), "");
+  EXPECT_EQ(bf16_warning("train_x", "none", cuda, false), "");
+  EXPECT_EQ(bf16_warning("train_x", "bf16", cuda, false),
+            "train_x: warning: train.autocast is bf16 but LibTorch has no cuDNN bfloat16 convolutions on this GPU "
+            "(compute capability below 8.0): they fall back to slow kernels (train.autocast: none)\n");
   EXPECT_EQ(bf16_warning("train_x", "none", cpu, false), "");
 
   ::testing::internal::CaptureStderr();

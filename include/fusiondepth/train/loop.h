@@ -87,12 +87,15 @@ class AutocastGuard {
 };
 
 // train.autocast for the trainer `name` on `device`: true for bf16. It also prints
-// bf16_warning(..., core::cpu_has_native_bf16()) to stderr when that is not empty.
+// bf16_warning() to stderr when that is not empty, with native_bf16 from /proc/cpuinfo on a CPU
+// (core::cpu_has_native_bf16()) or, on CUDA, whether cuDNN has bfloat16 convolutions there.
 bool autocast_enabled(const std::string& name, const std::string& autocast, const torch::Device& device);
 
-// The one-line warning (with its newline) for bf16 autocast on a CPU that /proc/cpuinfo says has no
-// native bfloat16 (no avx512_bf16 / amx_bf16: oneDNN's reference kernels ran the mono step ~30x
-// slower than float32 there); empty otherwise, also when `native_bf16` is unknown.
+// The one-line warning (with its newline) for bf16 autocast on a device without native bfloat16:
+// a CPU that /proc/cpuinfo says lacks avx512_bf16 / amx_bf16 (oneDNN's reference kernels ran the
+// mono step ~30x slower than float32 there), or a GPU where LibTorch has no cuDNN bfloat16
+// convolutions (compute capability below 8.0: slow fallback kernels); empty otherwise, also when
+// `native_bf16` is unknown.
 std::string bf16_warning(const std::string& name, const std::string& autocast, const torch::Device& device,
                          std::optional<bool> native_bf16);
 
