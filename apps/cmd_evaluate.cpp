@@ -7,6 +7,7 @@
 #include "commands.h"
 #include "fusiondepth/config/config.h"
 #include "fusiondepth/core/check.h"
+#include "fusiondepth/core/runtime.h"
 #include "fusiondepth/eval/evaluate.h"
 #include "fusiondepth/io/text.h"
 
@@ -42,6 +43,7 @@ Runner add_evaluate(CLI::App& app) {
       FD_CHECK_ARG(args->mode == "mono" || args->mode == "mvs" || args->mode == "fused", "evaluate --mode ",
                    args->mode, ": expected mono, mvs or fused");
       const auto config = config::load_config(args->config, args->overrides);
+      core::set_num_threads(config.train.threads);
       const std::string checkpoint =
           args->checkpoint.empty() ? config.train.out_dir + "/last.pt" : args->checkpoint;
       const std::string out_dir = args->out_dir.empty() ? config.train.out_dir + "/eval_" + args->mode : args->out_dir;
@@ -137,6 +139,8 @@ Runner add_evaluate(CLI::App& app) {
       }
       return 0;
     }
+    FD_CHECK_ARG(args->overrides.empty(), "evaluate --set needs --config and --mode (evaluating --pred-dir or "
+                 "--constant-baseline against --gt-dir reads no config)");
     FD_CHECK_ARG(!args->gt_dir.empty(), "evaluate needs --gt-dir");
     FD_CHECK_ARG(args->constant_baseline != !args->pred_dir.empty(),
                  "evaluate needs exactly one of --pred-dir and --constant-baseline");

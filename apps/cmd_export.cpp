@@ -5,6 +5,7 @@
 #include "commands.h"
 #include "fusiondepth/config/config.h"
 #include "fusiondepth/core/check.h"
+#include "fusiondepth/core/runtime.h"
 #include "fusiondepth/nets/export.h"
 #include "fusiondepth/train/mono_trainer.h"
 
@@ -33,6 +34,7 @@ Runner add_export(CLI::App& app) {
     FD_CHECK_FILE(fs::is_regular_file(config_path), "config not found: ", config_path,
                   " (export reads the model options from the training config; pass --config)");
     const auto config = config::load_config(config_path, a->overrides);
+    core::set_num_threads(config.train.threads);
     auto net = train::load_depth_net(config.model.depth, a->checkpoint, torch::kCPU);
     nets::ExportOptions e;
     e.trace_height = a->height > 0 ? a->height : config.data.height;

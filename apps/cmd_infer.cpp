@@ -5,6 +5,7 @@
 #include "commands.h"
 #include "fusiondepth/config/config.h"
 #include "fusiondepth/core/check.h"
+#include "fusiondepth/core/runtime.h"
 #include "fusiondepth/data/frame_source.h"
 #include "fusiondepth/eval/stream_infer.h"
 
@@ -44,6 +45,7 @@ Runner add_infer(CLI::App& app) {
   return [=] {
     namespace fs = std::filesystem;
     const auto config = config::load_config(a->config, a->overrides);
+    core::set_num_threads(config.train.threads);
     eval::StreamInferOptions o;
     o.mode = a->mode;
     o.model = config::fused_eval_options(config, a->checkpoint.empty() ? config.train.out_dir + "/last.pt"

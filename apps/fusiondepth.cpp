@@ -39,7 +39,21 @@ int main(int argc, char** argv) {
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
-    return app.exit(e);
+    if (e.get_exit_code() == 0) return app.exit(e);  // --help
+    // A bad command line: one line and exit 1, as every other bad input.
+    std::string msg = e.what();
+    for (auto& c : msg) {
+      if (c == '\n') c = ' ';
+    }
+    std::string sub_name;
+    for (auto* sub : app.get_subcommands()) sub_name = " " + sub->get_name();
+    if (sub_name.empty() && argc > 1 && argv[1][0] != '-') {
+      // CLI11 says only that a subcommand is required.
+      msg = "unknown subcommand '" + std::string(argv[1]) + "'; expected one of:";
+      for (const auto* sub : app.get_subcommands({})) msg += " " + sub->get_name();
+    }
+    std::fprintf(stderr, "fusiondepth: error: %s (see fusiondepth%s --help)\n", msg.c_str(), sub_name.c_str());
+    return 1;
   }
   try {
     fd::core::set_num_threads(0);  // all hardware threads unless a command's config says otherwise

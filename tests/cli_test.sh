@@ -32,6 +32,13 @@ check "dense GT agrees with the projected scan (abs_rel < 0.05)" \
 # Bad input: exit code 1 and one line naming the problem.
 expect_error "missing pred dir" "$work/nope" evaluate --pred-dir "$work/nope" --gt-dir "$gt"
 expect_error "bad preset" "preset" make_synthetic --out "$work/x" --preset moon
+# Command-line parse errors: one line, exit 1, like every other bad input.
+expect_error "unknown option" "not expected.*--nope.*fusiondepth make_synthetic --help" make_synthetic --out "$work/x" --nope
+expect_error "missing required option" "--config is required" train_mono
+expect_error "non-integer option value" "--frames" make_synthetic --out "$work/x" --frames abc
+expect_error "unknown subcommand" "moonwalk" moonwalk
+expect_error "evaluate --set without --config" "evaluate --set needs --config" evaluate --pred-dir "$gt" --gt-dir "$gt" \
+  --set train.threads=1
 expect_error "bad sequence id" "sequence" make_synthetic --out "$work/x" --sequences 7
 mkdir -p "$work/bad"
 printf 'garbage' > "$work/bad/000000.png"
