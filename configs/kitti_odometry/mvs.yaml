@@ -1,5 +1,7 @@
 # Stage 1 (multi-view) with the paper's settings: self-supervised Cascade MVSNet on KITTI odometry
-# 00-08 (GT poses), 192x640, frames {t-1, t, t+1}, [48, 32, 8] hypotheses, ratios [4, 2, 1].
+# 00-08 (GT poses), 192x640, frames {t-1, t, t+1}, [48, 32, 8] hypotheses, ratios [4, 2, 1];
+# "both models for 20 epochs with a batch size of 12", Adam lr 1e-4 -> 1e-5 after 15 epochs
+# (batch_size is per process: 4 GPUs x 3 = 12).
 data:
   root: data/kitti_odometry
   height: 192
@@ -24,11 +26,12 @@ loss:
   mvs_smoothness: 0.001
 train:
   out_dir: runs/kitti/mvs
-  batch_size: 4
-  epochs: 16
+  batch_size: 12
+  epochs: 20
   num_steps: 0
-  lr: 0.001
+  lr: 0.0001
   lr_decay_at: 0.75
+  lr_decay_factor: 0.1
   checkpoint_every: 2000
   seed: 0
   device: auto

@@ -66,13 +66,13 @@ void VoxelGrid::add(const torch::Tensor& points, const torch::Tensor& colors) {
   }
 }
 
-io::PointCloud VoxelGrid::cloud() const {
+PointCloud VoxelGrid::cloud() const {
   std::vector<const Cell*> cells;
   cells.reserve(cells_.size());
   for (const auto& kv : cells_) cells.push_back(&kv.second);
   std::sort(cells.begin(), cells.end(), [](const Cell* a, const Cell* b) { return a->order < b->order; });
   const auto m = static_cast<int64_t>(cells.size());
-  io::PointCloud out;
+  PointCloud out;
   out.points = torch::empty({m, 3}, torch::kFloat32);
   auto* pp = out.points.data_ptr<float>();
   torch::Tensor colors;

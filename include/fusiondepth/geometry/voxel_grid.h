@@ -7,7 +7,7 @@
 #include <cstdint>
 #include <unordered_map>
 
-#include "fusiondepth/io/ply.h"
+#include "fusiondepth/geometry/point_cloud.h"
 
 namespace fd::geometry {
 
@@ -25,7 +25,7 @@ class VoxelGrid {
 
   // One point per voxel: the mean position (float32) and mean colour (uint8, when colours were
   // given), in the order the voxels were first hit.
-  io::PointCloud cloud() const;
+  PointCloud cloud() const;
 
  private:
   struct Cell {

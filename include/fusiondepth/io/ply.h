@@ -5,12 +5,11 @@
 
 #include <string>
 
+#include "fusiondepth/geometry/point_cloud.h"
+
 namespace fd::io {
 
-struct PointCloud {
-  torch::Tensor points;  // [N,3] float32, metres
-  torch::Tensor colors;  // [N,3] uint8, or undefined
-};
+using PointCloud = geometry::PointCloud;  // [N,3] float32 points (m), [N,3] uint8 colours or undefined
 
 // Writes the cloud atomically. colors may be undefined; float colours in [0,1] are converted.
 void write_ply(const std::string& path, const PointCloud& cloud);
