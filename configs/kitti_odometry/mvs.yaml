@@ -1,7 +1,7 @@
 # Stage 1 (multi-view) with the paper's settings: self-supervised Cascade MVSNet on KITTI odometry
 # 00-08 (GT poses), 192x640, frames {t-1, t, t+1}, [48, 32, 8] hypotheses, ratios [4, 2, 1];
 # "both models for 20 epochs with a batch size of 12", Adam lr 1e-4 -> 1e-5 after 15 epochs
-# (batch_size is per process: 4 GPUs x 3 = 12).
+# (batch_size is per process: on 4 GPUs, --set train.batch_size=3 gives the paper's 12).
 data:
   root: data/kitti_odometry
   height: 192
