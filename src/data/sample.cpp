@@ -27,24 +27,28 @@ torch::Tensor Batch::src_from_tgt(int frame_id) const {
   return geometry::relative_pose(poses[slot(frame_id)], poses[slot(0)]).to(torch::kFloat32);
 }
 
-Batch Batch::to(const torch::Device& device) const {
-  Batch out = *this;
-  for (auto& t : out.images) t = t.to(device, /*non_blocking=*/true);
-  for (auto& t : out.poses) t = t.to(device, /*non_blocking=*/true);
-  out.K = K.to(device, true);
-  out.inv_K = inv_K.to(device, true);
-  if (depth.defined()) out.depth = depth.to(device, true);
+namespace {
+
+// A copy of `batch` with fn applied to every tensor.
+template <typename F>
+Batch map_tensors(const Batch& batch, F&& fn) {
+  Batch out = batch;
+  for (auto& t : out.images) t = fn(t);
+  for (auto& t : out.poses) t = fn(t);
+  out.K = fn(batch.K);
+  out.inv_K = fn(batch.inv_K);
+  if (batch.depth.defined()) out.depth = fn(batch.depth);
   return out;
 }
 
+}  // namespace
+
+Batch Batch::to(const torch::Device& device) const {
+  return map_tensors(*this, [&](const torch::Tensor& t) { return t.to(device, /*non_blocking=*/true); });
+}
+
 Batch Batch::pinned() const {
-  Batch out = *this;
-  for (auto& t : out.images) t = t.pin_memory();
-  for (auto& t : out.poses) t = t.pin_memory();
-  out.K = K.pin_memory();
-  out.inv_K = inv_K.pin_memory();
-  if (depth.defined()) out.depth = depth.pin_memory();
-  return out;
+  return map_tensors(*this, [](const torch::Tensor& t) { return t.pin_memory(); });
 }
 
 Batch collate(const std::vector<Sample>& samples) {

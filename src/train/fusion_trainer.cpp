@@ -19,7 +19,6 @@
 #include "fusiondepth/nets/depth_net.h"
 #include "fusiondepth/nets/pose_net.h"
 #include "fusiondepth/train/checkpoint.h"
-#include "fusiondepth/train/distributed.h"
 #include "fusiondepth/train/mono_trainer.h"
 
 namespace fd::train {
@@ -163,7 +162,7 @@ TrainResult train_fusion(const FusionTrainerOptions& o) {
   o.Check();
   core::seed_everything(o.train.seed);
   core::set_num_threads(o.train.threads);
-  const auto device = resolve_device(o.train.device, distributed_options_from_environment().local_rank);
+  const auto device = resolve_training_device(o.train.device);
 
   data::KittiReadOptions read;
   read.require_poses = true;  // the MVSNet needs known poses

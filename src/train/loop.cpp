@@ -38,15 +38,13 @@ void clear_gradients(const std::vector<torch::Tensor>& parameters) {
 
 torch::Device select_device(const std::string& device, int cuda_devices, int local_rank) {
   FD_CHECK_ARG(cuda_devices >= 0 && local_rank >= 0, "select_device: negative device count or local rank");
+  FD_CHECK_ARG(is_device_spec(device), "train.device must be auto, cpu, cuda or cuda:N, got '", device, "'");
   if (device == "cpu" || (device == "auto" && cuda_devices == 0)) return torch::Device(torch::kCPU);
   FD_CHECK_ARG(cuda_devices > 0, "train.device is '", device,
                "' but this LibTorch build has no CUDA device available");
   if (device == "auto" || device == "cuda") {
     return torch::Device(torch::kCUDA, static_cast<c10::DeviceIndex>(local_rank % cuda_devices));
   }
-  const bool cuda_n = device.rfind("cuda:", 0) == 0 && device.size() > 5 && device.size() < 9 &&
-                      device.find_first_not_of("0123456789", 5) == std::string::npos;
-  FD_CHECK_ARG(cuda_n, "train.device must be auto, cpu, cuda or cuda:N, got '", device, "'");
   const int index = std::stoi(device.substr(5));
   FD_CHECK_ARG(index < cuda_devices, "train.device is '", device, "' but this process sees ", cuda_devices,
                " CUDA device(s), cuda:0 to cuda:", cuda_devices - 1);
@@ -56,6 +54,10 @@ torch::Device select_device(const std::string& device, int cuda_devices, int loc
 torch::Device resolve_device(const std::string& device, int local_rank) {
   const int visible = torch::cuda::is_available() ? static_cast<int>(torch::cuda::device_count()) : 0;
   return select_device(device, visible, local_rank);
+}
+
+torch::Device resolve_training_device(const std::string& device) {
+  return resolve_device(device, distributed_options_from_environment().local_rank);
 }
 
 AutocastGuard::AutocastGuard(bool enabled, const torch::Device& device) : enabled_(enabled), cuda_(device.is_cuda()) {

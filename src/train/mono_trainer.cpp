@@ -10,7 +10,6 @@
 #include "fusiondepth/data/kitti_odometry.h"
 #include "fusiondepth/nets/depth_net.h"
 #include "fusiondepth/train/checkpoint.h"
-#include "fusiondepth/train/distributed.h"
 #include "fusiondepth/nets/pose_net.h"
 
 namespace fd::train {
@@ -62,7 +61,7 @@ TrainResult train_mono(const MonoTrainerOptions& o) {
   o.Check();
   core::seed_everything(o.train.seed);
   core::set_num_threads(o.train.threads);
-  const auto device = resolve_device(o.train.device, distributed_options_from_environment().local_rank);
+  const auto device = resolve_training_device(o.train.device);
   const bool bf16 = autocast_enabled("train_mono", o.train.autocast, device);
 
   data::KittiReadOptions read;

@@ -9,7 +9,6 @@
 #include "fusiondepth/data/dtu.h"
 #include "fusiondepth/data/kitti_odometry.h"
 #include "fusiondepth/nets/cas_mvsnet.h"
-#include "fusiondepth/train/distributed.h"
 
 namespace fd::train {
 
@@ -49,7 +48,7 @@ TrainResult train_mvs(const MvsTrainerOptions& o) {
   o.Check();
   core::seed_everything(o.train.seed);
   core::set_num_threads(o.train.threads);
-  const auto device = resolve_device(o.train.device, distributed_options_from_environment().local_rank);
+  const auto device = resolve_training_device(o.train.device);
   const bool bf16 = autocast_enabled("train_mvs", o.train.autocast, device);
   const bool supervised = o.loss.mode == "supervised";
   auto dataset = make_dataset(o.data, o.data.train_sequences, supervised);

@@ -22,10 +22,13 @@ void TrainOptions::Check() const {
   FD_CHECK_ARG(val_batches >= 1, "train.val_batches must be >= 1, got ", val_batches);
   FD_CHECK_ARG(max_bad_steps >= 1, "train.max_bad_steps must be >= 1, got ", max_bad_steps);
   FD_CHECK_ARG(autocast == "none" || autocast == "bf16", "train.autocast must be none or bf16, got '", autocast, "'");
-  const bool cuda_n = device.rfind("cuda:", 0) == 0 && device.size() > 5 &&
-                      device.find_first_not_of("0123456789", 5) == std::string::npos;
-  FD_CHECK_ARG(device == "auto" || device == "cpu" || device == "cuda" || cuda_n,
-               "train.device must be auto, cpu, cuda or cuda:N, got '", device, "'");
+  FD_CHECK_ARG(is_device_spec(device), "train.device must be auto, cpu, cuda or cuda:N, got '", device, "'");
+}
+
+bool is_device_spec(const std::string& device) {
+  if (device == "auto" || device == "cpu" || device == "cuda") return true;
+  return device.rfind("cuda:", 0) == 0 && device.size() > 5 && device.size() < 9 &&
+         device.find_first_not_of("0123456789", 5) == std::string::npos;
 }
 
 }  // namespace fd::train

@@ -70,6 +70,10 @@ torch::Device select_device(const std::string& device, int cuda_devices, int loc
 // process (local rank 0).
 torch::Device resolve_device(const std::string& device, int local_rank = 0);
 
+// resolve_device() with the launch's LOCAL_RANK (distributed_options_from_environment()): what
+// every trainer trains on.
+torch::Device resolve_training_device(const std::string& device);
+
 // Enables autocast to bfloat16 on `device`'s type for its lifetime when `enabled` (restoring the
 // previous state and clearing the cast cache afterwards); a no-op otherwise.
 class AutocastGuard {

@@ -45,4 +45,7 @@ struct TrainOptions {
   void Check() const;
 };
 
+// Whether `device` is a train.device value: auto, cpu, cuda or cuda:N.
+bool is_device_spec(const std::string& device);
+
 }  // namespace fd::train
