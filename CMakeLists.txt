@@ -7,6 +7,9 @@ option(FD_USE_PCH "Precompile <torch/torch.h> (much faster builds on few cores)"
 # Installed binaries find LibTorch where they were linked against it (e.g. an upstream LibTorch).
 set(CMAKE_INSTALL_RPATH_USE_LINK_PATH ON)
 option(FD_USE_TCMALLOC "Link tcmalloc_minimal into the executables" ON)
+# Multi-GPU training on c10d's ProcessGroupNCCL where LibTorch has it (an upstream CUDA LibTorch
+# defines USE_C10D_NCCL; nccl.h must be on the include path). OFF: Gloo for every device.
+option(FD_USE_NCCL "Use ProcessGroupNCCL for CUDA training where LibTorch provides it" ON)
 
 if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
   set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
@@ -103,6 +106,9 @@ target_link_libraries(fusiondepth
   PUBLIC ${TORCH_LIBRARIES}
   PRIVATE ${OpenCV_LIBS} yaml-cpp Threads::Threads)
 target_compile_options(fusiondepth PRIVATE -Wall -Wextra -Wno-unused-parameter)
+if(NOT FD_USE_NCCL)
+  target_compile_definitions(fusiondepth PRIVATE FD_NO_NCCL)
+endif()
 if(FD_USE_PCH)
   target_precompile_headers(fusiondepth PRIVATE <torch/torch.h>)
 endif()

@@ -5,6 +5,16 @@
 #include <torch/csrc/distributed/c10d/ProcessGroupGloo.hpp>
 #include <torch/csrc/distributed/c10d/TCPStore.hpp>
 
+// An upstream LibTorch with CUDA and NCCL defines USE_C10D_NCCL for its users (torch_cuda's
+// public compile definitions); its ProcessGroupNCCL.hpp needs nccl.h and the CUDA headers.
+#if defined(USE_C10D_NCCL) && !defined(FD_NO_NCCL) && defined(__has_include)
+#if __has_include(<nccl.h>) && __has_include(<cuda_runtime_api.h>)
+#define FD_HAVE_NCCL 1
+#include <c10/cuda/CUDAFunctions.h>
+#include <torch/csrc/distributed/c10d/ProcessGroupNCCL.hpp>
+#endif
+#endif
+
 #include <cerrno>
 #include <cstdio>
 #include <cstdlib>
@@ -53,12 +63,45 @@ DistributedOptions distributed_options_from_environment() {
   o.master_port = env_int("MASTER_PORT", o.master_port);
   FD_CHECK_ARG(o.master_port > 0 && o.master_port < 65536, "MASTER_PORT=", o.master_port, " is not a port");
   o.timeout = std::chrono::seconds(env_int("FUSIONDEPTH_DIST_TIMEOUT", static_cast<int>(o.timeout.count())));
+  if (const char* backend = std::getenv("FUSIONDEPTH_DIST_BACKEND")) {
+    o.backend = backend;
+    FD_CHECK_ARG(o.backend == "auto" || o.backend == "gloo" || o.backend == "nccl",
+                 "environment variable FUSIONDEPTH_DIST_BACKEND='", core::printable(backend),
+                 "' is not one of auto, gloo, nccl");
+  }
   return o;
+}
+
+bool nccl_built() {
+#ifdef FD_HAVE_NCCL
+  return true;
+#else
+  return false;
+#endif
+}
+
+std::string select_backend(const std::string& spec, const torch::Device& device, bool nccl) {
+  FD_CHECK_ARG(spec == "auto" || spec == "gloo" || spec == "nccl", "FUSIONDEPTH_DIST_BACKEND='",
+               core::printable(spec), "' is not one of auto, gloo, nccl");
+  if (spec == "gloo") return spec;
+  if (spec == "nccl") {
+    FD_CHECK_ARG(nccl, "FUSIONDEPTH_DIST_BACKEND=nccl, but this build has no NCCL (it needs a LibTorch built "
+                       "with CUDA and NCCL, nccl.h, and FD_USE_NCCL=ON); use gloo or auto");
+    FD_CHECK_ARG(device.is_cuda(), "FUSIONDEPTH_DIST_BACKEND=nccl needs a CUDA device, but training runs on ",
+                 device.str(), "; use gloo or auto");
+    return spec;
+  }
+  return nccl && device.is_cuda() ? "nccl" : "gloo";
 }
 
 struct Distributed::Impl {
   c10::intrusive_ptr<c10d::Store> store;
-  c10::intrusive_ptr<c10d::ProcessGroupGloo> group;
+  c10::intrusive_ptr<c10d::ProcessGroup> group;
+  // Where the collectives' tensors must be: the CPU for Gloo, the training GPU for NCCL.
+  torch::Device device{torch::kCPU};
+
+  // `t` flattened, contiguous, on `device` (a copy only where it is elsewhere).
+  torch::Tensor to_comm(const torch::Tensor& t) const { return t.to(device).contiguous(); }
 };
 
 Distributed::Distributed(const DistributedOptions& options) : options_(options) {
@@ -66,6 +109,7 @@ Distributed::Distributed(const DistributedOptions& options) : options_(options) 
                options.rank, " outside world size ", options.world_size);
   if (!enabled()) return;
   impl_ = std::make_unique<Impl>();
+  backend_ = select_backend(options.backend, options.device, nccl_built());
   try {
     c10d::TCPStoreOptions so;
     so.port = static_cast<uint16_t>(options.master_port);
@@ -74,25 +118,45 @@ Distributed::Distributed(const DistributedOptions& options) : options_(options) 
     so.waitWorkers = true;
     so.timeout = std::chrono::duration_cast<std::chrono::milliseconds>(options.timeout);
     impl_->store = c10::make_intrusive<c10d::TCPStore>(options.master_addr, so);
-    auto go = c10d::ProcessGroupGloo::Options::create(std::chrono::duration_cast<std::chrono::milliseconds>(options.timeout));
-    // GLOO_SOCKET_IFNAME picks the network interface (as in PyTorch); a loopback rendezvous
-    // stays on loopback; otherwise the interface of this host's name.
-    if (const char* ifname = std::getenv("GLOO_SOCKET_IFNAME")) {
-      go->devices.push_back(c10d::ProcessGroupGloo::createDeviceForInterface(ifname));
-    } else if (options.master_addr == "127.0.0.1" || options.master_addr == "localhost") {
-      go->devices.push_back(c10d::ProcessGroupGloo::createDeviceForHostname("127.0.0.1"));
+    const auto timeout = std::chrono::duration_cast<std::chrono::milliseconds>(options.timeout);
+    if (backend_ == "nccl") {
+#ifdef FD_HAVE_NCCL
+      // Communicators, the barrier and stray allocations use the current device: this rank's.
+      c10::cuda::set_device(options.device.has_index() ? options.device.index() : 0);
+      impl_->device = options.device.has_index()
+                          ? options.device
+                          : torch::Device(torch::kCUDA, static_cast<c10::DeviceIndex>(0));
+      // Without asynchronous error handling a collective whose peer died waits forever on the
+      // GPU; with it, NCCL's watchdog aborts after the timeout and the process exits with an
+      // error, as a Gloo rank does. A launcher's own setting wins.
+      ::setenv(c10d::NCCL_ASYNC_ERROR_HANDLING, "1", /*overwrite=*/0);
+      auto no = c10d::ProcessGroupNCCL::Options::create();
+      no->timeout = timeout;
+      impl_->group = c10::make_intrusive<c10d::ProcessGroupNCCL>(impl_->store, options.rank, options.world_size, no);
+#endif
     } else {
-      go->devices.push_back(c10d::ProcessGroupGloo::createDefaultDevice());
+      auto go = c10d::ProcessGroupGloo::Options::create(timeout);
+      // GLOO_SOCKET_IFNAME picks the network interface (as in PyTorch); a loopback rendezvous
+      // stays on loopback; otherwise the interface of this host's name.
+      if (const char* ifname = std::getenv("GLOO_SOCKET_IFNAME")) {
+        go->devices.push_back(c10d::ProcessGroupGloo::createDeviceForInterface(ifname));
+      } else if (options.master_addr == "127.0.0.1" || options.master_addr == "localhost") {
+        go->devices.push_back(c10d::ProcessGroupGloo::createDeviceForHostname("127.0.0.1"));
+      } else {
+        go->devices.push_back(c10d::ProcessGroupGloo::createDefaultDevice());
+      }
+      impl_->group = c10::make_intrusive<c10d::ProcessGroupGloo>(impl_->store, options.rank, options.world_size, go);
     }
-    impl_->group = c10::make_intrusive<c10d::ProcessGroupGloo>(impl_->store, options.rank, options.world_size, go);
   } catch (const std::exception& e) {
     FD_CHECK(false, "rank ", options.rank, " of ", options.world_size, ": cannot join the process group at ",
              options.master_addr, ":", options.master_port, " within ", options.timeout.count(),
              " s: ", core::first_line(e.what()));
   }
+  FD_CHECK(impl_->group, "rank ", options.rank, ": no ", backend_, " process group was built");
   // One line per rank, so a launcher's output shows who joined.
-  std::fprintf(stderr, "distributed: rank %d of %d (local rank %d), Gloo, rendezvous %s:%d\n", options.rank,
-               options.world_size, options.local_rank, options.master_addr.c_str(), options.master_port);
+  std::fprintf(stderr, "distributed: rank %d of %d (local rank %d), %s on %s, rendezvous %s:%d\n", options.rank,
+               options.world_size, options.local_rank, backend_ == "nccl" ? "NCCL" : "Gloo",
+               impl_->device.str().c_str(), options.master_addr.c_str(), options.master_port);
 }
 
 Distributed::~Distributed() = default;
@@ -119,12 +183,12 @@ void Distributed::broadcast(const std::vector<torch::Tensor>& tensors, int root)
     std::map<c10::ScalarType, std::vector<torch::Tensor>> by_type;
     for (const auto& t : tensors) by_type[t.scalar_type()].push_back(t);
     for (auto& [type, list] : by_type) {
-      // Gloo moves CPU memory: tensors on another device travel through a CPU copy.
-      std::vector<torch::Tensor> flat{torch::cat([&] {
+      // Gloo moves CPU memory, NCCL the GPU's: tensors elsewhere travel through a copy.
+      std::vector<torch::Tensor> flat{impl_->to_comm(torch::cat([&] {
         std::vector<torch::Tensor> v;
-        for (const auto& t : list) v.push_back(t.detach().reshape({-1}));
+        for (const auto& t : list) v.push_back(t.detach().reshape({-1}).to(impl_->device));
         return v;
-      }()).to(torch::kCPU).contiguous()};
+      }()))};
       c10d::BroadcastOptions bo;
       bo.rootRank = root;
       impl_->group->broadcast(flat, bo)->wait(options_.timeout);
@@ -156,8 +220,8 @@ void Distributed::average_gradients(const std::vector<torch::Tensor>& parameters
         ++j;
       }
       std::vector<torch::Tensor> views;
-      for (size_t k = i; k < j; ++k) views.push_back(grads[k].reshape({-1}));
-      std::vector<torch::Tensor> flat{torch::cat(views).to(torch::kCPU).contiguous()};
+      for (size_t k = i; k < j; ++k) views.push_back(grads[k].reshape({-1}).to(impl_->device));
+      std::vector<torch::Tensor> flat{impl_->to_comm(torch::cat(views))};
       impl_->group->allreduce(flat)->wait(options_.timeout);
       flat[0].div_(options_.world_size);
       int64_t at = 0;
@@ -172,14 +236,18 @@ void Distributed::average_gradients(const std::vector<torch::Tensor>& parameters
 
 torch::Tensor Distributed::all_reduce_sum(const torch::Tensor& tensor) {
   if (!enabled()) return tensor.clone();
-  std::vector<torch::Tensor> t{tensor.detach().to(torch::kCPU).clone().contiguous()};
+  std::vector<torch::Tensor> t{impl_->to_comm(tensor.detach()).clone()};
   collective(options_, "all-reduce", [&] { impl_->group->allreduce(t)->wait(options_.timeout); });
   return t[0].to(tensor.device());
 }
 
 void Distributed::barrier() {
   if (!enabled()) return;
-  collective(options_, "barrier", [&] { impl_->group->barrier()->wait(options_.timeout); });
+  collective(options_, "barrier", [&] {
+    c10d::BarrierOptions bo;
+    if (impl_->device.is_cuda()) bo.device_ids = {impl_->device.index()};
+    impl_->group->barrier(bo)->wait(options_.timeout);
+  });
 }
 
 }  // namespace fd::train

@@ -212,7 +212,9 @@ TrainResult run_training(TrainLoop& loop) {
   // Data-parallel when launched with RANK/WORLD_SIZE (torchrun, mpirun, a scheduler): every rank
   // runs this loop on its shard; rank 0 alone writes logs and checkpoints (out_dir must be on a
   // file system all ranks see, for resume).
-  Distributed dist(distributed_options_from_environment());
+  DistributedOptions dist_options = distributed_options_from_environment();
+  dist_options.device = loop.device;  // CUDA: NCCL where built (FUSIONDEPTH_DIST_BACKEND overrides)
+  Distributed dist(dist_options);
   const bool main_rank = dist.is_main();
   std::unique_ptr<DirLock> lock;
   if (main_rank) {

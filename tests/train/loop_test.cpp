@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdlib>
 #include <csignal>
 #include <filesystem>
 #include <sstream>
@@ -12,6 +13,7 @@
 #include "fusiondepth/core/signals.h"
 #include "fusiondepth/io/text.h"
 #include "fusiondepth/train/adam.h"
+#include "fusiondepth/train/distributed.h"
 #include "fusiondepth/train/loop.h"
 #include "test_utils.h"
 
@@ -91,6 +93,45 @@ TEST(Devices, EachLocalRankTakesItsOwnGpu) {
   const int visible = torch::cuda::is_available() ? static_cast<int>(torch::cuda::device_count()) : 0;
   EXPECT_EQ(resolve_device("auto", 1), select_device("auto", visible, 1));
   EXPECT_EQ(resolve_device("cpu"), cpu);
+}
+
+// The collective backend: NCCL for a CUDA device where the build has it, Gloo otherwise or when
+// asked; asking for NCCL without it or off CUDA fails naming FUSIONDEPTH_DIST_BACKEND, before any
+// rendezvous (so the launch fails at once, not after a timeout); a bad value in the environment
+// fails naming the variable. This Debian build (CPU LibTorch) has no NCCL.
+TEST(Distributed, BackendIsNcclOnCudaWhereBuiltElseGloo) {
+  const torch::Device cpu(torch::kCPU), cuda(torch::kCUDA, 1);
+  EXPECT_EQ(select_backend("auto", cpu, true), "gloo");
+  EXPECT_EQ(select_backend("auto", cuda, true), "nccl");
+  EXPECT_EQ(select_backend("auto", cuda, false), "gloo");
+  EXPECT_EQ(select_backend("gloo", cuda, true), "gloo");
+  EXPECT_EQ(select_backend("gloo", cpu, false), "gloo");
+  EXPECT_EQ(select_backend("nccl", cuda, true), "nccl");
+  EXPECT_NE(error_of([&] { select_backend("nccl", cuda, false); }).find("FUSIONDEPTH_DIST_BACKEND=nccl, but this build has no NCCL"),
+            std::string::npos);
+  EXPECT_NE(error_of([&] { select_backend("nccl", cpu, true); }).find("needs a CUDA device, but training runs on cpu"),
+            std::string::npos);
+  EXPECT_NE(error_of([&] { select_backend("mpi", cpu, true); }).find("FUSIONDEPTH_DIST_BACKEND='mpi' is not one of auto, gloo, nccl"),
+            std::string::npos);
+#if !defined(USE_C10D_NCCL)
+  EXPECT_FALSE(nccl_built());
+#endif
+
+  DistributedOptions two;
+  two.world_size = 2;
+  two.master_port = 1;  // never reached: the backend is refused first
+  two.backend = "nccl";
+  const std::string refused = error_of([&] { Distributed d(two); });
+  EXPECT_NE(refused.find(nccl_built() ? "needs a CUDA device" : "has no NCCL"), std::string::npos) << refused;
+  EXPECT_EQ(Distributed(DistributedOptions{}).backend(), "none");
+
+  ::setenv("FUSIONDEPTH_DIST_BACKEND", "gloo", 1);
+  EXPECT_EQ(distributed_options_from_environment().backend, "gloo");
+  ::setenv("FUSIONDEPTH_DIST_BACKEND", "NCCL", 1);
+  EXPECT_NE(error_of([] { distributed_options_from_environment(); }).find("FUSIONDEPTH_DIST_BACKEND='NCCL'"),
+            std::string::npos);
+  ::unsetenv("FUSIONDEPTH_DIST_BACKEND");
+  EXPECT_EQ(distributed_options_from_environment().backend, "auto");
 }
 
 // Samples carry their index as a 1x1 "image".

@@ -1,5 +1,6 @@
 // Data-parallel training on PyTorch's own c10d engine: a TCPStore rendezvous and
-// ProcessGroupGloo (CPU tensors; NCCL is the CUDA counterpart, not built here). One process per
+// ProcessGroupGloo (CPU tensors), or ProcessGroupNCCL for CUDA tensors in a build against a
+// LibTorch with NCCL (an upstream CUDA LibTorch defines USE_C10D_NCCL). One process per
 // rank, each with the full model: parameters and buffers are broadcast from rank 0, gradients
 // are all-reduced and averaged in buckets after backward, and every rank reads its own shard of
 // each epoch's permutation (data::LoaderOptions::rank/world_size). The c10d headers stay in the
@@ -26,18 +27,35 @@ struct DistributedOptions {
   std::chrono::seconds timeout{300};
   // Gradients are flattened into buckets of about this size for one all-reduce each.
   size_t bucket_bytes = size_t{25} << 20;
+  // The device the training runs on, and the collective backend: "auto" (NCCL for a CUDA device
+  // where this build has it, else Gloo), "gloo" or "nccl" (select_backend).
+  torch::Device device{torch::kCPU};
+  std::string backend = "auto";
 };
+
+// Whether this build has ProcessGroupNCCL (compiled against a LibTorch with USE_C10D_NCCL and
+// nccl.h, and not configured with -DFD_USE_NCCL=OFF).
+bool nccl_built();
+
+// The backend for `spec` ("auto", "gloo" or "nccl") on `device`: "auto" is "nccl" for a CUDA
+// device when `nccl` (the build has it), else "gloo". Gloo on CUDA stages every collective through
+// host memory (correct, slower). Throws, naming FUSIONDEPTH_DIST_BACKEND, for an unknown spec or
+// "nccl" without NCCL or without a CUDA device.
+std::string select_backend(const std::string& spec, const torch::Device& device, bool nccl);
 
 // The launch variables: RANK, WORLD_SIZE, LOCAL_RANK, MASTER_ADDR, MASTER_PORT (torchrun,
 // schedulers), or OMPI_COMM_WORLD_RANK / _SIZE / _LOCAL_RANK (mpirun; MASTER_ADDR and
-// MASTER_PORT still name the rendezvous, default 127.0.0.1:29500), and FUSIONDEPTH_DIST_TIMEOUT
-// (seconds). Without them: a single process. Malformed values throw naming the variable.
+// MASTER_PORT still name the rendezvous, default 127.0.0.1:29500), FUSIONDEPTH_DIST_TIMEOUT
+// (seconds) and FUSIONDEPTH_DIST_BACKEND (auto|gloo|nccl). Without them: a single process.
+// Malformed values throw naming the variable. `device` is left to the caller.
 DistributedOptions distributed_options_from_environment();
 
 class Distributed {
  public:
   // world_size == 1 makes every call below a no-op. Otherwise connects to the rendezvous
-  // (rank 0 hosts the TCPStore) and builds the Gloo process group; throws on timeout.
+  // (rank 0 hosts the TCPStore) and builds the process group of select_backend(options.backend,
+  // options.device, nccl_built()) (NCCL: also makes options.device the current CUDA device);
+  // throws on timeout.
   explicit Distributed(const DistributedOptions& options);
   ~Distributed();
   Distributed(const Distributed&) = delete;
@@ -47,7 +65,11 @@ class Distributed {
   int world_size() const { return options_.world_size; }
   bool enabled() const { return options_.world_size > 1; }
   bool is_main() const { return options_.rank == 0; }
+  // "gloo" or "nccl" ("none" for a single process).
+  const std::string& backend() const { return backend_; }
 
+  // Tensors may be on any device: each collective runs on the backend's device (CPU for Gloo,
+  // options.device for NCCL) and the results come back to the tensors' own devices.
   // Overwrites the tensors (in place) with rank `root`'s values.
   void broadcast(const std::vector<torch::Tensor>& tensors, int root = 0);
   // Replaces each parameter's gradient by the mean over ranks (an undefined gradient counts as
@@ -59,6 +81,7 @@ class Distributed {
 
  private:
   DistributedOptions options_;
+  std::string backend_ = "none";
   struct Impl;
   std::unique_ptr<Impl> impl_;
 };
