@@ -263,7 +263,19 @@ Observation check_consistency(const torch::Tensor& depth_t, const std::vector<to
     cpu = cpu && d.device().is_cpu() && d.scalar_type() == torch::kFloat32;
   }
   if (cpu) return check_consistency_cpu(depth_t, depth_sources, K, inv_K, s_from_t, options);
-  return detail::check_consistency_tensor(depth_t, depth_sources, K, inv_K, s_from_t, options);
+  // Elsewhere (CUDA, or other dtypes) the tensor version, in double as the CPU kernel computes, so
+  // that a pixel near a threshold is decided alike on every device; the outputs keep the input's
+  // dtype. (These are [B,1,H,W] maps: double costs little even on GPUs with slow float64.)
+  const auto f64 = [](const torch::Tensor& t) { return t.to(torch::kFloat64); };
+  std::vector<torch::Tensor> sources, poses;
+  for (size_t i = 0; i < depth_sources.size(); ++i) {
+    sources.push_back(f64(depth_sources[i]));
+    poses.push_back(f64(s_from_t[i]));
+  }
+  Observation o = detail::check_consistency_tensor(f64(depth_t), sources, f64(K), f64(inv_K), poses, options);
+  o.inv_depth = o.inv_depth.to(depth_t.scalar_type());
+  o.tau2 = o.tau2.to(depth_t.scalar_type());
+  return o;
 }
 
 Observation detail::check_consistency_tensor(const torch::Tensor& depth_t, const std::vector<torch::Tensor>& depth_sources,

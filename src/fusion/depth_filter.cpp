@@ -90,7 +90,24 @@ torch::Tensor update_depth_filter_masked(DepthFilterState& s, const torch::Tenso
   const bool cpu = cpu_float(s.mu) && cpu_float(s.sigma2) && cpu_float(s.a) && cpu_float(s.b) &&
                    cpu_float(s.z_min) && cpu_float(s.z_max) && x.device().is_cpu() && tau2.device().is_cpu() &&
                    valid.device().is_cpu();
-  if (!cpu) return detail::update_depth_filter_tensor(s, x, tau2, valid);
+  if (!cpu) {
+    // Elsewhere (CUDA) the tensor version, in double as the CPU kernel computes, each state
+    // rounded back to its own dtype after the update as the kernel does.
+    const auto f64 = [](const torch::Tensor& t) { return t.to(torch::kFloat64); };
+    DepthFilterState d = s;
+    d.mu = f64(s.mu);
+    d.sigma2 = f64(s.sigma2);
+    d.a = f64(s.a);
+    d.b = f64(s.b);
+    d.z_min = f64(s.z_min);
+    d.z_max = f64(s.z_max);
+    auto ok = detail::update_depth_filter_tensor(d, f64(x), f64(tau2), valid);
+    s.mu = d.mu.to(s.mu.scalar_type());
+    s.sigma2 = d.sigma2.to(s.sigma2.scalar_type());
+    s.a = d.a.to(s.a.scalar_type());
+    s.b = d.b.to(s.b.scalar_type());
+    return ok;
+  }
   // New tensors (the state's tensors may be shared with the caller, as with torch::where).
   auto mu = s.mu.contiguous().clone(), sigma2 = s.sigma2.contiguous().clone();
   auto a = s.a.contiguous().clone(), b = s.b.contiguous().clone();

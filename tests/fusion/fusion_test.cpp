@@ -244,6 +244,24 @@ TEST(Consistency, FusedCpuKernelMatchesTheTensorImplementation) {
   EXPECT_LT(((fast.inv_depth - ref.inv_depth).abs() / ref.inv_depth).masked_select(both).max().item<double>(), 1e-4);
   EXPECT_LT(((fast.tau2 - ref.tau2).abs() / ref.tau2).masked_select(both).max().item<double>(), 1e-3);
   EXPECT_TRUE(fast.num_consistent.masked_select(both).equal(ref.num_consistent.masked_select(both)));
+
+  // Off the CPU kernel's inputs (CUDA; here float64 inputs take that branch) check_consistency
+  // runs the tensor version in double, as the kernel computes: the same pixels, the same values
+  // to rounding (SVO's angles through acos/sin there, sines and cosines in the kernel).
+  std::vector<torch::Tensor> ds64, T64;
+  for (size_t i = 0; i < ds.size(); ++i) {
+    ds64.push_back(ds[i].to(torch::kFloat64));
+    T64.push_back(T[i].to(torch::kFloat64));
+  }
+  const auto dbl = check_consistency(d_t.to(torch::kFloat64), ds64, K.to(torch::kFloat64),
+                                     inv_K.to(torch::kFloat64), T64, co);
+  ASSERT_EQ(dbl.inv_depth.scalar_type(), torch::kFloat64);
+  EXPECT_TRUE(dbl.valid.equal(fast.valid));
+  EXPECT_TRUE(dbl.num_consistent.equal(fast.num_consistent));
+  const auto f = fast.valid;
+  EXPECT_LT(((dbl.inv_depth.to(torch::kFloat32) - fast.inv_depth).abs() / fast.inv_depth).masked_select(f).max().item<double>(),
+            3e-7);
+  EXPECT_LT(((dbl.tau2.to(torch::kFloat32) - fast.tau2).abs() / fast.tau2).masked_select(f).max().item<double>(), 1e-5);
 }
 
 TEST(DepthFilter, CpuKernelMatchesTheTensorImplementation) {
@@ -262,6 +280,27 @@ TEST(DepthFilter, CpuKernelMatchesTheTensorImplementation) {
     EXPECT_TRUE(torch::allclose(s1.sigma2, s2.sigma2, 1e-3, 1e-10));
     EXPECT_TRUE(torch::allclose(s1.a, s2.a, 1e-3, 1e-5));
     EXPECT_TRUE(torch::allclose(s1.b, s2.b, 1e-3, 1e-5));
+  }
+
+  // Off the CPU kernel's inputs (CUDA; here a float64 state takes that branch) the update runs
+  // the tensor version in double, as the kernel computes: the same pixels updated, and the kernel's
+  // float32 state to rounding.
+  auto f32 = init_depth_filter(depth, 0.2 / depth * torch::rand_like(depth), DepthFilterOptions());
+  DepthFilterState f64{f32.mu.to(torch::kFloat64), f32.sigma2.to(torch::kFloat64), f32.a.to(torch::kFloat64),
+                       f32.b.to(torch::kFloat64), f32.z_min.to(torch::kFloat64), f32.z_max.to(torch::kFloat64)};
+  for (int i = 0; i < 4; ++i) {
+    auto x = f32.mu * (1 + 0.3 * torch::randn_like(depth));
+    auto tau2 = (0.05 * f32.mu).pow(2) * torch::rand_like(depth);
+    auto valid = torch::rand_like(depth) > 0.2;
+    const auto a = update_depth_filter_masked(f32, x, tau2, valid);
+    const auto b = update_depth_filter_masked(f64, x, tau2, valid);
+    ASSERT_EQ(f64.mu.scalar_type(), torch::kFloat64);
+    EXPECT_TRUE(a.equal(b));
+    // Each step's rounding to float32 is the difference (the float64 state is not rounded).
+    EXPECT_TRUE(torch::allclose(f64.mu.to(torch::kFloat32), f32.mu, 1e-5, 1e-9));
+    EXPECT_TRUE(torch::allclose(f64.sigma2.to(torch::kFloat32), f32.sigma2, 1e-5, 1e-12));
+    EXPECT_TRUE(torch::allclose(f64.a.to(torch::kFloat32), f32.a, 1e-5, 1e-7));
+    EXPECT_TRUE(torch::allclose(f64.b.to(torch::kFloat32), f32.b, 1e-5, 1e-7));
   }
 }
 
