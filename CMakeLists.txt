@@ -108,6 +108,18 @@ target_link_libraries(fusiondepth
 target_compile_options(fusiondepth PRIVATE -Wall -Wextra -Wno-unused-parameter)
 if(NOT FD_USE_NCCL)
   target_compile_definitions(fusiondepth PRIVATE FD_NO_NCCL)
+elseif(TARGET torch_cuda)
+  # A CUDA LibTorch: ProcessGroupNCCL needs nccl.h, which neither LibTorch nor the CUDA toolkit
+  # ships (libnccl-dev, NVIDIA's NCCL download, or the nvidia-nccl wheel's include/).
+  find_path(FD_NCCL_INCLUDE_DIR nccl.h HINTS ENV NCCL_ROOT ENV NCCL_HOME ENV NCCL_INCLUDE_DIR
+            ${CUDAToolkit_INCLUDE_DIRS} ${CUDA_TOOLKIT_ROOT_DIR} PATH_SUFFIXES include)
+  if(FD_NCCL_INCLUDE_DIR)
+    target_include_directories(fusiondepth PRIVATE ${FD_NCCL_INCLUDE_DIR})
+    message(STATUS "FusionDepth: multi-GPU training on ProcessGroupNCCL (nccl.h in ${FD_NCCL_INCLUDE_DIR})")
+  else()
+    message(STATUS "FusionDepth: nccl.h not found (set NCCL_ROOT to NCCL's folder): multi-GPU training "
+                   "will use Gloo through host memory")
+  endif()
 endif()
 if(FD_USE_PCH)
   target_precompile_headers(fusiondepth PRIVATE <torch/torch.h>)

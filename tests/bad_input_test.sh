@@ -117,6 +117,14 @@ expect_error "unknown autocast type" "train.autocast must be none or bf16" train
   --set train.autocast=fp16
 expect_error "unknown choice" "model.pose.source" train_mono "${mono[@]}" "${root[@]}" --set model.pose.source=imu
 expect_error "missing config file" "$work/nope.yaml" train_mono --config "$work/nope.yaml"
+# Launch variables: a bad distributed backend, and NCCL on a CPU run (or in a build without it),
+# are refused before any rendezvous (MASTER_PORT 1 would never answer).
+FUSIONDEPTH_DIST_BACKEND=mpi expect_error "unknown distributed backend" \
+  "environment variable FUSIONDEPTH_DIST_BACKEND='mpi' is not one of auto, gloo, nccl" \
+  train_mono "${mono[@]}" "${root[@]}" --set "train.out_dir=$work/run_backend"
+RANK=0 WORLD_SIZE=2 MASTER_PORT=1 FUSIONDEPTH_DIST_TIMEOUT=5 FUSIONDEPTH_DIST_BACKEND=nccl \
+  expect_error "NCCL asked for where it cannot run" "FUSIONDEPTH_DIST_BACKEND=nccl" \
+  train_mono "${mono[@]}" "${root[@]}" --set "train.out_dir=$work/run_nccl"
 fusion=("--config" "$src/configs/synthetic/fusion.yaml" "${root[@]}" --set data.height=64 --set data.width=192
         --set data.train_sequences=00 --set data.num_workers=0 --set train.device=cpu --set "train.out_dir=$work/run_fusion")
 expect_error "view set not among data.frame_ids" "data.frame_ids must contain frame offset -10 of fusion.view_sets" \

@@ -264,8 +264,10 @@ Observation check_consistency(const torch::Tensor& depth_t, const std::vector<to
   }
   if (cpu) return check_consistency_cpu(depth_t, depth_sources, K, inv_K, s_from_t, options);
   // Elsewhere (CUDA, or other dtypes) the tensor version, in double as the CPU kernel computes, so
-  // that a pixel near a threshold is decided alike on every device; the outputs keep the input's
-  // dtype. (These are [B,1,H,W] maps: double costs little even on GPUs with slow float64.)
+  // that pixels near a threshold are decided alike far more often than in float32 (not always:
+  // acos/sin, grid_sample and matmul there, sines and cosines and its own bilinear sampling in
+  // the kernel); the outputs keep depth_t's dtype. [B,1,H,W] maps: little work even in float64
+  // (not timed on a GPU).
   const auto f64 = [](const torch::Tensor& t) { return t.to(torch::kFloat64); };
   std::vector<torch::Tensor> sources, poses;
   for (size_t i = 0; i < depth_sources.size(); ++i) {

@@ -101,11 +101,17 @@ torch::Tensor update_depth_filter_masked(DepthFilterState& s, const torch::Tenso
     d.b = f64(s.b);
     d.z_min = f64(s.z_min);
     d.z_max = f64(s.z_max);
-    auto ok = detail::update_depth_filter_tensor(d, f64(x), f64(tau2), valid);
-    s.mu = d.mu.to(s.mu.scalar_type());
-    s.sigma2 = d.sigma2.to(s.sigma2.scalar_type());
-    s.a = d.a.to(s.a.scalar_type());
-    s.b = d.b.to(s.b.scalar_type());
+    // x and tau2 in the state's precision, as the kernel reads them.
+    const auto in = [&](const torch::Tensor& t) { return f64(t.to(s.mu.scalar_type())); };
+    auto ok = detail::update_depth_filter_tensor(d, in(x), in(tau2), valid);
+    // As the kernel: an update whose rounded state is not finite or not positive is not taken.
+    const auto mu = d.mu.to(s.mu.scalar_type()), sigma2 = d.sigma2.to(s.sigma2.scalar_type());
+    const auto a = d.a.to(s.a.scalar_type()), b = d.b.to(s.b.scalar_type());
+    ok = ok & torch::isfinite(mu) & torch::isfinite(sigma2) & (sigma2 > 0) & (a > 0) & (b > 0);
+    s.mu = torch::where(ok, mu, s.mu);
+    s.sigma2 = torch::where(ok, sigma2, s.sigma2);
+    s.a = torch::where(ok, a, s.a);
+    s.b = torch::where(ok, b, s.b);
     return ok;
   }
   // New tensors (the state's tensors may be shared with the caller, as with torch::where).

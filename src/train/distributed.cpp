@@ -52,10 +52,12 @@ DistributedOptions distributed_options_from_environment() {
     o.world_size = world;
     o.rank = env_int("RANK", 0);
     o.local_rank = env_int("LOCAL_RANK", o.rank);
+    o.local_world_size = env_int("LOCAL_WORLD_SIZE", 0);
   } else if (mpi) {
     o.world_size = mpi_world;
     o.rank = env_int("OMPI_COMM_WORLD_RANK", 0);
     o.local_rank = env_int("OMPI_COMM_WORLD_LOCAL_RANK", o.rank);
+    o.local_world_size = env_int("OMPI_COMM_WORLD_LOCAL_SIZE", 0);
   }
   FD_CHECK_ARG(o.world_size >= 1 && o.rank < o.world_size, "RANK=", o.rank, " must be below WORLD_SIZE=",
                o.world_size);
@@ -80,7 +82,14 @@ bool nccl_built() {
 #endif
 }
 
-std::string select_backend(const std::string& spec, const torch::Device& device, bool nccl) {
+bool processes_share_a_gpu(const std::string& spec, int cuda_devices, int local_world_size, int world_size) {
+  const int local = local_world_size > 0 ? local_world_size : world_size;
+  if (local <= 1 || cuda_devices <= 0 || spec == "cpu") return false;
+  if (spec.rfind("cuda:", 0) == 0) return true;  // every process on GPU N
+  return local > cuda_devices;
+}
+
+std::string select_backend(const std::string& spec, const torch::Device& device, bool nccl, bool gpu_shared) {
   FD_CHECK_ARG(spec == "auto" || spec == "gloo" || spec == "nccl", "FUSIONDEPTH_DIST_BACKEND='",
                core::printable(spec), "' is not one of auto, gloo, nccl");
   if (spec == "gloo") return spec;
@@ -89,9 +98,12 @@ std::string select_backend(const std::string& spec, const torch::Device& device,
                        "with CUDA and NCCL, nccl.h, and FD_USE_NCCL=ON); use gloo or auto");
     FD_CHECK_ARG(device.is_cuda(), "FUSIONDEPTH_DIST_BACKEND=nccl needs a CUDA device, but training runs on ",
                  device.str(), "; use gloo or auto");
+    FD_CHECK_ARG(!gpu_shared, "FUSIONDEPTH_DIST_BACKEND=nccl needs one GPU per process, but other processes on "
+                              "this machine train on ", device.str(), " too (train.device cuda:N, or more processes "
+                              "than GPUs); use gloo or auto, or one process per GPU");
     return spec;
   }
-  return nccl && device.is_cuda() ? "nccl" : "gloo";
+  return nccl && device.is_cuda() && !gpu_shared ? "nccl" : "gloo";
 }
 
 struct Distributed::Impl {
@@ -109,7 +121,7 @@ Distributed::Distributed(const DistributedOptions& options) : options_(options) 
                options.rank, " outside world size ", options.world_size);
   if (!enabled()) return;
   impl_ = std::make_unique<Impl>();
-  backend_ = select_backend(options.backend, options.device, nccl_built());
+  backend_ = select_backend(options.backend, options.device, nccl_built(), options.gpu_shared);
   try {
     c10d::TCPStoreOptions so;
     so.port = static_cast<uint16_t>(options.master_port);
@@ -127,8 +139,9 @@ Distributed::Distributed(const DistributedOptions& options) : options_(options) 
                           ? options.device
                           : torch::Device(torch::kCUDA, static_cast<c10::DeviceIndex>(0));
       // Without asynchronous error handling a collective whose peer died waits forever on the
-      // GPU; with it, NCCL's watchdog aborts after the timeout and the process exits with an
-      // error, as a Gloo rank does. A launcher's own setting wins.
+      // GPU; with it, c10d's watchdog aborts the process (SIGABRT, its own message) once the
+      // timeout has passed. Not our one-line error, and not within seconds as with Gloo, but no
+      // hang. A launcher's own setting wins.
       ::setenv(c10d::NCCL_ASYNC_ERROR_HANDLING, "1", /*overwrite=*/0);
       auto no = c10d::ProcessGroupNCCL::Options::create();
       no->timeout = timeout;
@@ -186,7 +199,9 @@ void Distributed::broadcast(const std::vector<torch::Tensor>& tensors, int root)
       // Gloo moves CPU memory, NCCL the GPU's: tensors elsewhere travel through a copy.
       std::vector<torch::Tensor> flat{impl_->to_comm(torch::cat([&] {
         std::vector<torch::Tensor> v;
-        for (const auto& t : list) v.push_back(t.detach().reshape({-1}).to(impl_->device));
+        // Gathered on the first tensor's device (one copy to the backend's device, not one per
+        // tensor: Gloo with CUDA tensors).
+        for (const auto& t : list) v.push_back(t.detach().reshape({-1}).to(list.front().device()));
         return v;
       }()))};
       c10d::BroadcastOptions bo;
@@ -220,7 +235,7 @@ void Distributed::average_gradients(const std::vector<torch::Tensor>& parameters
         ++j;
       }
       std::vector<torch::Tensor> views;
-      for (size_t k = i; k < j; ++k) views.push_back(grads[k].reshape({-1}).to(impl_->device));
+      for (size_t k = i; k < j; ++k) views.push_back(grads[k].reshape({-1}).to(grads[i].device()));
       std::vector<torch::Tensor> flat{impl_->to_comm(torch::cat(views))};
       impl_->group->allreduce(flat)->wait(options_.timeout);
       flat[0].div_(options_.world_size);

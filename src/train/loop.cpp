@@ -214,6 +214,10 @@ TrainResult run_training(TrainLoop& loop) {
   // file system all ranks see, for resume).
   DistributedOptions dist_options = distributed_options_from_environment();
   dist_options.device = loop.device;  // CUDA: NCCL where built (FUSIONDEPTH_DIST_BACKEND overrides)
+  if (loop.device.is_cuda()) {
+    dist_options.gpu_shared = processes_share_a_gpu(o.device, static_cast<int>(torch::cuda::device_count()),
+                                                    dist_options.local_world_size, dist_options.world_size);
+  }
   Distributed dist(dist_options);
   const bool main_rank = dist.is_main();
   std::unique_ptr<DirLock> lock;

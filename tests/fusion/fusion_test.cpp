@@ -262,6 +262,17 @@ TEST(Consistency, FusedCpuKernelMatchesTheTensorImplementation) {
   EXPECT_LT(((dbl.inv_depth.to(torch::kFloat32) - fast.inv_depth).abs() / fast.inv_depth).masked_select(f).max().item<double>(),
             3e-7);
   EXPECT_LT(((dbl.tau2.to(torch::kFloat32) - fast.tau2).abs() / fast.tau2).masked_select(f).max().item<double>(), 1e-5);
+
+  // The branch CUDA takes, with float32 maps: one float64 source leaves the kernel's inputs, so
+  // the float32 depth_t goes through the double tensor version and back to float32.
+  const auto mixed = check_consistency(d_t, {ds[0].to(torch::kFloat64), ds[1]}, K, inv_K, T, co);
+  ASSERT_EQ(mixed.inv_depth.scalar_type(), torch::kFloat32);
+  ASSERT_EQ(mixed.tau2.scalar_type(), torch::kFloat32);
+  EXPECT_TRUE(mixed.valid.equal(fast.valid));
+  EXPECT_TRUE(mixed.num_consistent.equal(fast.num_consistent));
+  EXPECT_TRUE(mixed.inv_depth.masked_select(~f).eq(0).all().item<bool>());
+  EXPECT_TRUE(mixed.tau2.masked_select(~f).eq(1).all().item<bool>());
+  EXPECT_LT(((mixed.inv_depth - fast.inv_depth).abs() / fast.inv_depth).masked_select(f).max().item<double>(), 3e-7);
 }
 
 TEST(DepthFilter, CpuKernelMatchesTheTensorImplementation) {
@@ -301,6 +312,26 @@ TEST(DepthFilter, CpuKernelMatchesTheTensorImplementation) {
     EXPECT_TRUE(torch::allclose(f64.sigma2.to(torch::kFloat32), f32.sigma2, 1e-5, 1e-12));
     EXPECT_TRUE(torch::allclose(f64.a.to(torch::kFloat32), f32.a, 1e-5, 1e-7));
     EXPECT_TRUE(torch::allclose(f64.b.to(torch::kFloat32), f32.b, 1e-5, 1e-7));
+  }
+
+  // The branch CUDA takes, with a float32 state: a float64 outlier range leaves the kernel's
+  // inputs; mu, sigma2, a, b come back float32 and equal to the kernel's to one rounding.
+  auto k32 = init_depth_filter(depth, 0.2 / depth * torch::rand_like(depth), DepthFilterOptions());
+  auto w32 = k32;
+  w32.z_min = k32.z_min.to(torch::kFloat64);
+  w32.z_max = k32.z_max.to(torch::kFloat64);
+  for (int i = 0; i < 4; ++i) {
+    auto x = k32.mu * (1 + 0.3 * torch::randn_like(depth));
+    auto tau2 = (0.05 * k32.mu).pow(2) * torch::rand_like(depth);
+    auto valid = torch::rand_like(depth) > 0.2;
+    const auto a = update_depth_filter_masked(k32, x, tau2, valid);
+    const auto b = update_depth_filter_masked(w32, x, tau2, valid);
+    ASSERT_EQ(w32.mu.scalar_type(), torch::kFloat32);
+    EXPECT_TRUE(a.equal(b));
+    EXPECT_TRUE(torch::allclose(w32.mu, k32.mu, 2e-7, 0));
+    EXPECT_TRUE(torch::allclose(w32.sigma2, k32.sigma2, 2e-7, 0));
+    EXPECT_TRUE(torch::allclose(w32.a, k32.a, 2e-7, 0));
+    EXPECT_TRUE(torch::allclose(w32.b, k32.b, 2e-7, 0));
   }
 }
 

@@ -116,6 +116,21 @@ TEST(Distributed, BackendIsNcclOnCudaWhereBuiltElseGloo) {
 #if !defined(USE_C10D_NCCL)
   EXPECT_FALSE(nccl_built());
 #endif
+  // NCCL cannot put two processes on one GPU: "auto" falls back to Gloo, "nccl" is refused.
+  EXPECT_EQ(select_backend("auto", cuda, true, /*gpu_shared=*/true), "gloo");
+  EXPECT_NE(error_of([&] { select_backend("nccl", cuda, true, true); }).find("needs one GPU per process"),
+            std::string::npos);
+  // Who shares: cuda:N with several local processes; more local processes than GPUs; an unknown
+  // local world size counts as the whole world.
+  EXPECT_FALSE(processes_share_a_gpu("auto", 4, 4, 8));
+  EXPECT_TRUE(processes_share_a_gpu("auto", 4, 8, 8));
+  EXPECT_TRUE(processes_share_a_gpu("cuda", 1, 2, 2));
+  EXPECT_TRUE(processes_share_a_gpu("cuda:1", 4, 2, 8));
+  EXPECT_FALSE(processes_share_a_gpu("cuda:1", 4, 1, 8));  // one process per machine
+  EXPECT_TRUE(processes_share_a_gpu("cuda:0", 4, 0, 2));   // by hand: both here
+  EXPECT_FALSE(processes_share_a_gpu("auto", 2, 0, 2));
+  EXPECT_FALSE(processes_share_a_gpu("cpu", 0, 2, 2));
+  EXPECT_FALSE(processes_share_a_gpu("auto", 4, 1, 1));
 
   DistributedOptions two;
   two.world_size = 2;
@@ -127,6 +142,7 @@ TEST(Distributed, BackendIsNcclOnCudaWhereBuiltElseGloo) {
 
   ::setenv("FUSIONDEPTH_DIST_BACKEND", "gloo", 1);
   EXPECT_EQ(distributed_options_from_environment().backend, "gloo");
+  EXPECT_EQ(distributed_options_from_environment().local_world_size, 0);
   ::setenv("FUSIONDEPTH_DIST_BACKEND", "NCCL", 1);
   EXPECT_NE(error_of([] { distributed_options_from_environment(); }).find("FUSIONDEPTH_DIST_BACKEND='NCCL'"),
             std::string::npos);

@@ -21,6 +21,8 @@ struct DistributedOptions {
   int rank = 0;
   int world_size = 1;     // 1: a single process, no communication
   int local_rank = 0;     // rank on this machine (the CUDA device index in CUDA builds)
+  // Processes on this machine (LOCAL_WORLD_SIZE, OMPI_COMM_WORLD_LOCAL_SIZE); 0: not given.
+  int local_world_size = 0;
   std::string master_addr = "127.0.0.1";
   int master_port = 29500;
   // A collective that waits longer than this fails (a dead or hung rank) instead of hanging.
@@ -31,6 +33,9 @@ struct DistributedOptions {
   // where this build has it, else Gloo), "gloo" or "nccl" (select_backend).
   torch::Device device{torch::kCPU};
   std::string backend = "auto";
+  // Whether other processes on this machine train on the same GPU (processes_share_a_gpu):
+  // NCCL cannot, so "auto" is Gloo then.
+  bool gpu_shared = false;
 };
 
 // Whether this build has ProcessGroupNCCL (compiled against a LibTorch with USE_C10D_NCCL and
@@ -38,16 +43,25 @@ struct DistributedOptions {
 bool nccl_built();
 
 // The backend for `spec` ("auto", "gloo" or "nccl") on `device`: "auto" is "nccl" for a CUDA
-// device when `nccl` (the build has it), else "gloo". Gloo on CUDA stages every collective through
-// host memory (correct, slower). Throws, naming FUSIONDEPTH_DIST_BACKEND, for an unknown spec or
-// "nccl" without NCCL or without a CUDA device.
-std::string select_backend(const std::string& spec, const torch::Device& device, bool nccl);
+// device when `nccl` (the build has it) and no other process of this machine uses the same GPU
+// (`gpu_shared`), else "gloo". Gloo on CUDA stages every collective through host memory (correct,
+// slower). Throws, naming FUSIONDEPTH_DIST_BACKEND, for an unknown spec, or "nccl" without NCCL,
+// without a CUDA device or on a shared GPU.
+std::string select_backend(const std::string& spec, const torch::Device& device, bool nccl,
+                           bool gpu_shared = false);
+
+// Whether the processes of this machine would share a GPU under train.device `spec` (see
+// train::select_device) with `cuda_devices` visible: "cuda:N" puts them all on N; "auto"/"cuda"
+// give local rank r cuda:(r mod cuda_devices), so more processes than GPUs share. An unknown
+// `local_world_size` (0) counts as `world_size` (a launch by hand on one machine).
+bool processes_share_a_gpu(const std::string& spec, int cuda_devices, int local_world_size, int world_size);
 
 // The launch variables: RANK, WORLD_SIZE, LOCAL_RANK, MASTER_ADDR, MASTER_PORT (torchrun,
 // schedulers), or OMPI_COMM_WORLD_RANK / _SIZE / _LOCAL_RANK (mpirun; MASTER_ADDR and
-// MASTER_PORT still name the rendezvous, default 127.0.0.1:29500), FUSIONDEPTH_DIST_TIMEOUT
+// MASTER_PORT still name the rendezvous, default 127.0.0.1:29500), LOCAL_WORLD_SIZE /
+// OMPI_COMM_WORLD_LOCAL_SIZE where the launcher sets them, FUSIONDEPTH_DIST_TIMEOUT
 // (seconds) and FUSIONDEPTH_DIST_BACKEND (auto|gloo|nccl). Without them: a single process.
-// Malformed values throw naming the variable. `device` is left to the caller.
+// Malformed values throw naming the variable. `device` and `gpu_shared` are left to the caller.
 DistributedOptions distributed_options_from_environment();
 
 class Distributed {
