@@ -1,0 +1,297 @@
+// Device-parameterised tests: each runs once per available device (cpu always, cuda:0 where this
+// LibTorch has CUDA and a GPU is visible) and compares what the device computes with a CPU
+// reference. On the CPU instance the reference runs ATen's layers instead of our CPU kernels
+// (nets::detail::set_cpu_layer_kernels_enabled(false)), or the tensor version of the fusion
+// kernels in double, so it compares two implementations there too; the CUDA instance is what
+// checks the CUDA path (`ctest -R OnDevice` on a GPU machine). TF32 is off for the comparison.
+#include <gtest/gtest.h>
+#include <ATen/Context.h>
+#include <torch/torch.h>
+
+#include <cmath>
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include "fusiondepth/data/synthetic.h"
+#include "fusiondepth/fusion/consistency.h"
+#include "fusiondepth/fusion/depth_filter.h"
+#include "fusiondepth/geometry/camera.h"
+#include "fusiondepth/geometry/se3.h"
+#include "fusiondepth/losses/photometric.h"
+#include "fusiondepth/nets/cas_mvsnet.h"
+#include "fusiondepth/nets/depth_net.h"
+#include "fusiondepth/nets/layers.h"
+#include "fusiondepth/nets/pose_net.h"
+#include "fusiondepth/train/mono_trainer.h"
+#include "test_utils.h"
+
+namespace fd {
+namespace {
+
+std::vector<std::string> test_devices() {
+  std::vector<std::string> d{"cpu"};
+  if (torch::cuda::is_available()) d.push_back("cuda");
+  return d;
+}
+
+// ||a - b|| / ||b|| (both moved to the CPU, float64).
+double relative_error(const torch::Tensor& a, const torch::Tensor& b) {
+  const auto x = a.detach().to(torch::kCPU, torch::kFloat64), y = b.detach().to(torch::kCPU, torch::kFloat64);
+  return ((x - y).norm() / y.norm().clamp_min(1e-30)).item<double>();
+}
+
+// The CPU reference: ATen's layers (not our CPU kernels) while it lives.
+class AtenLayers {
+ public:
+  AtenLayers() { nets::detail::set_cpu_layer_kernels_enabled(false); }
+  ~AtenLayers() { nets::detail::set_cpu_layer_kernels_enabled(true); }
+};
+
+class OnDevice : public ::testing::TestWithParam<std::string> {
+ protected:
+  void SetUp() override {
+    device_ = torch::Device(GetParam() == "cuda" ? torch::Device(torch::kCUDA, 0) : torch::Device(torch::kCPU));
+    if (device_.is_cuda()) {
+      at::globalContext().setAllowTF32CuDNN(false);
+      at::globalContext().setAllowTF32CuBLAS(false);
+    }
+  }
+  torch::Device device_{torch::kCPU};
+};
+
+// The same weights on the device and on the CPU give the same DepthNet outputs (every scale, both
+// heads), the same parameter gradients of a loss on them, and the same PoseNet and Cascade MVSNet
+// outputs.
+TEST_P(OnDevice, NetworksAndTheirGradientsMatchTheCpu) {
+  torch::manual_seed(3);
+  nets::DepthNet cpu_net;
+  torch::manual_seed(3);
+  nets::DepthNet dev_net;  // the same initial weights
+  const auto image = torch::rand({2, 3, 64, 192});
+  nets::DepthNetOutput ref;
+  {
+    AtenLayers aten;
+    ref = cpu_net->forward(image);
+    (ref.disp[0].mean() + 0.1 * ref.log_var[2].mean()).backward();
+  }
+  {
+    const auto a = cpu_net->parameters(), b = dev_net->parameters();
+    ASSERT_EQ(a.size(), b.size());
+    for (size_t i = 0; i < a.size(); ++i) ASSERT_TRUE(a[i].equal(b[i])) << "parameter " << i;
+  }
+  dev_net->to(device_);
+  dev_net->zero_grad();
+  const auto out = dev_net->forward(image.to(device_));
+  ASSERT_EQ(out.disp.size(), ref.disp.size());
+  for (size_t s = 0; s < ref.disp.size(); ++s) {
+    EXPECT_EQ(out.disp[s].device(), device_);
+    EXPECT_LT(relative_error(out.disp[s], ref.disp[s]), 1e-5) << "disp, scale " << s;
+    EXPECT_LT(relative_error(out.log_var[s], ref.log_var[s]), 1e-4) << "log_var, scale " << s;
+  }
+  (out.disp[0].mean() + 0.1 * out.log_var[2].mean()).backward();
+  const auto cpu_params = cpu_net->named_parameters();
+  int compared = 0;
+  for (const auto& p : dev_net->named_parameters()) {
+    const auto& g_ref = cpu_params[p.key()].grad();
+    if (!g_ref.defined() || g_ref.abs().max().item<double>() == 0) continue;
+    ASSERT_TRUE(p.value().grad().defined()) << p.key();
+    EXPECT_LT(relative_error(p.value().grad(), g_ref), 1e-3) << p.key();
+    ++compared;
+  }
+  EXPECT_GT(compared, 50);
+
+  torch::NoGradGuard no_grad;
+  nets::PoseNet pose;
+  pose->eval();
+  const auto a = torch::rand({2, 3, 64, 192}), b = torch::rand({2, 3, 64, 192});
+  torch::Tensor pose_ref;
+  {
+    AtenLayers aten;
+    pose_ref = pose->forward(a, b, -1);
+  }
+  pose->to(device_);
+  const auto pose_out = pose->forward(a.to(device_), b.to(device_), -1);
+  EXPECT_LT(relative_error(pose_out, pose_ref), 1e-4);
+
+  nets::CascadeMvsOptions mo;
+  mo.num_depths = {8, 4, 2};
+  mo.depth_min = 2.0;
+  mo.depth_max = 80.0;
+  nets::CascadeMvsNet mvs(mo);
+  mvs->eval();
+  const auto K = geometry::make_intrinsics(40.0, 40.0, 31.5, 15.5).unsqueeze(0);
+  const auto ref_img = torch::rand({1, 3, 32, 64}), src_img = torch::rand({1, 3, 32, 64});
+  const auto src_from_ref = geometry::translation_pose(torch::tensor({{0.3f, 0.0f, 0.05f}}));
+  const auto m_ref = mvs->forward(ref_img, {src_img}, K, {src_from_ref});
+  mvs->to(device_);
+  const auto m_out = mvs->forward(ref_img.to(device_), {src_img.to(device_)}, K.to(device_), {src_from_ref.to(device_)});
+  ASSERT_EQ(m_out.stages.size(), m_ref.stages.size());
+  for (size_t k = 0; k < m_ref.stages.size(); ++k) {
+    EXPECT_LT(relative_error(m_out.stages[k].depth, m_ref.stages[k].depth), 1e-4) << "stage " << k;
+    EXPECT_LT(relative_error(m_out.stages[k].probability, m_ref.stages[k].probability), 1e-3) << "stage " << k;
+  }
+}
+
+// Monodepth2's loss (warps, SSIM + L1, per-pixel minimum, smoothness; auto-masking off, its tie
+// noise comes from the device's generator) and its gradient in the disparities.
+TEST_P(OnDevice, MonoLossAndItsGradientMatchTheCpu) {
+  torch::manual_seed(4);
+  const int64_t h = 32, w = 96;
+  losses::MonoLossInputs in;
+  in.target = torch::rand({2, 3, h, w});
+  in.sources = {torch::rand({2, 3, h, w}), torch::rand({2, 3, h, w})};
+  const auto small = torch::tensor({{0.01, -0.02, 0.005}, {0.0, 0.01, -0.01}}, torch::kFloat64);
+  in.src_from_tgt = {geometry::pose_from_axis_angle(small, torch::tensor({{0.1, 0.0, 0.5}, {0.0, 0.05, -0.4}},
+                                                                          torch::kFloat64))
+                         .to(torch::kFloat32),
+                     geometry::pose_from_axis_angle(-small, torch::tensor({{-0.1, 0.0, -0.5}, {0.05, 0.0, 0.4}},
+                                                                           torch::kFloat64))
+                         .to(torch::kFloat32)};
+  in.K = geometry::make_intrinsics(50.0, 50.0, 47.5, 15.5).unsqueeze(0).expand({2, 4, 4}).contiguous();
+  in.inv_K = torch::inverse(in.K);
+  std::vector<torch::Tensor> disp_cpu;
+  for (int s = 0; s < 4; ++s) disp_cpu.push_back((0.05 + 0.5 * torch::rand({2, 1, h >> s, w >> s})).requires_grad_());
+  losses::MonoLossOptions lo;
+  lo.automask = false;
+  in.disp = disp_cpu;
+  const auto ref = losses::mono_loss(in, lo);
+  ref.total.backward();
+
+  losses::MonoLossInputs dev;
+  dev.target = in.target.to(device_);
+  for (const auto& s : in.sources) dev.sources.push_back(s.to(device_));
+  for (const auto& p : in.src_from_tgt) dev.src_from_tgt.push_back(p.to(device_));
+  dev.K = in.K.to(device_);
+  dev.inv_K = in.inv_K.to(device_);
+  std::vector<torch::Tensor> disp_dev;
+  for (const auto& d : disp_cpu) disp_dev.push_back(d.detach().to(device_).requires_grad_());
+  dev.disp = disp_dev;
+  const auto out = losses::mono_loss(dev, lo);
+  EXPECT_EQ(out.total.device(), device_);
+  EXPECT_NEAR(out.total.item<double>(), ref.total.item<double>(), 1e-5 * std::abs(ref.total.item<double>()));
+  out.total.backward();
+  for (int s = 0; s < 4; ++s) EXPECT_LT(relative_error(disp_dev[s].grad(), disp_cpu[s].grad()), 1e-3) << "scale " << s;
+}
+
+// The consistency check and the filter update on the device give the CPU kernels' pixels and
+// values (on the CPU instance: the kernels against the double tensor version).
+TEST_P(OnDevice, ConsistencyCheckAndFilterMatchTheCpuKernels) {
+  torch::manual_seed(5);
+  const int64_t h = 40, w = 120;
+  const auto K = geometry::make_intrinsics(60.0, 60.0, 59.5, 19.5).unsqueeze(0);
+  const auto inv_K = torch::inverse(K);
+  const auto v = torch::arange(h, torch::kFloat32).view({1, 1, h, 1}).expand({1, 1, h, w});
+  auto scene = [&](double forward) {
+    auto ground = 1.6 * 60.0 / (v - 19.5).clamp_min(0.3);
+    return torch::minimum(ground, torch::full_like(ground, 25.0 - forward));
+  };
+  const auto d_t = scene(0);
+  const std::vector<torch::Tensor> ds{scene(-1) * (1 + 0.002 * torch::randn({1, 1, h, w})),
+                                      scene(1) * (1 + 0.002 * torch::randn({1, 1, h, w}))};
+  const std::vector<torch::Tensor> T{geometry::translation_pose(torch::tensor({{0.1f, 0.0f, -1.0f}})),
+                                     geometry::translation_pose(torch::tensor({{-0.1f, 0.0f, 1.0f}}))};
+  fusion::ConsistencyOptions co;
+  co.max_relative_depth_error = 0.01;
+  const auto kernel = fusion::check_consistency(d_t, ds, K, inv_K, T, co);
+  fusion::Observation out;
+  if (device_.is_cpu()) {
+    std::vector<torch::Tensor> ds64, T64;
+    for (size_t i = 0; i < ds.size(); ++i) {
+      ds64.push_back(ds[i].to(torch::kFloat64));
+      T64.push_back(T[i].to(torch::kFloat64));
+    }
+    out = fusion::detail::check_consistency_tensor(d_t.to(torch::kFloat64), ds64, K.to(torch::kFloat64),
+                                                   inv_K.to(torch::kFloat64), T64, co);
+  } else {
+    std::vector<torch::Tensor> dsd, Td;
+    for (size_t i = 0; i < ds.size(); ++i) {
+      dsd.push_back(ds[i].to(device_));
+      Td.push_back(T[i].to(device_));
+    }
+    out = fusion::check_consistency(d_t.to(device_), dsd, K.to(device_), inv_K.to(device_), Td, co);
+    EXPECT_EQ(out.inv_depth.scalar_type(), torch::kFloat32);
+  }
+  const auto valid = kernel.valid;
+  EXPECT_GT(valid.sum().item<int64_t>(), h * w / 10);
+  EXPECT_TRUE(out.valid.to(torch::kCPU).equal(valid));
+  EXPECT_TRUE(out.num_consistent.to(torch::kCPU).equal(kernel.num_consistent));
+  const auto x = out.inv_depth.to(torch::kCPU, torch::kFloat32), t2 = out.tau2.to(torch::kCPU, torch::kFloat32);
+  EXPECT_LT(((x - kernel.inv_depth).abs() / kernel.inv_depth).masked_select(valid).max().item<double>(), 3e-7);
+  EXPECT_LT(((t2 - kernel.tau2).abs() / kernel.tau2).masked_select(valid).max().item<double>(), 1e-5);
+
+  // Four filter updates with these observations (jittered), from the same prior.
+  const auto depth = 1 + 30 * torch::rand({1, 1, h, w});
+  auto s_cpu = fusion::init_depth_filter(depth, 0.2 / depth * torch::rand_like(depth), fusion::DepthFilterOptions());
+  fusion::DepthFilterState s_dev{s_cpu.mu.to(device_), s_cpu.sigma2.to(device_), s_cpu.a.to(device_),
+                                 s_cpu.b.to(device_), s_cpu.z_min.to(device_), s_cpu.z_max.to(device_)};
+  if (device_.is_cpu()) s_dev.z_min = s_dev.z_min.to(torch::kFloat64);  // leaves the kernel's inputs
+  for (int i = 0; i < 4; ++i) {
+    const auto obs = s_cpu.mu * (1 + 0.3 * torch::randn_like(depth));
+    const auto tau2 = (0.05 * s_cpu.mu).pow(2) * torch::rand_like(depth);
+    const auto ok_mask = torch::rand_like(depth) > 0.2;
+    const auto a = fusion::update_depth_filter_masked(s_cpu, obs, tau2, ok_mask);
+    const auto b = fusion::update_depth_filter_masked(s_dev, obs.to(device_), tau2.to(device_), ok_mask.to(device_));
+    EXPECT_TRUE(a.equal(b.to(torch::kCPU))) << "update " << i;
+    EXPECT_EQ(s_dev.mu.scalar_type(), torch::kFloat32);
+    EXPECT_TRUE(torch::allclose(s_dev.mu.to(torch::kCPU), s_cpu.mu, 3e-7, 0)) << "update " << i;
+    EXPECT_TRUE(torch::allclose(s_dev.sigma2.to(torch::kCPU), s_cpu.sigma2, 3e-7, 0)) << "update " << i;
+    EXPECT_TRUE(torch::allclose(s_dev.a.to(torch::kCPU), s_cpu.a, 3e-7, 0)) << "update " << i;
+    EXPECT_TRUE(torch::allclose(s_dev.b.to(torch::kCPU), s_cpu.b, 3e-7, 0)) << "update " << i;
+  }
+}
+
+// train_mono on the device: steps run with finite losses, the checkpoint resumes there, and it
+// loads on the CPU (a machine without the device) to the same network.
+TEST_P(OnDevice, TrainMonoResumesAndItsCheckpointLoadsOnTheCpu) {
+  const auto dir = testing::temp_dir(GetParam());
+  data::SyntheticOptions so;
+  so.sequences = {"00"};
+  so.frames = 6;
+  so.height = 64;
+  so.width = 192;
+  so.seed = 2;
+  so.velodyne = false;
+  data::make_synthetic(dir + "/data", so);
+  train::MonoTrainerOptions o;
+  o.data.root = dir + "/data";
+  o.data.height = 64;
+  o.data.width = 192;
+  o.data.train_sequences = {"00"};
+  o.data.test_sequences = {"00"};
+  o.data.num_workers = 1;
+  o.depth.init_depth = 10;
+  o.pose.source = "posenet";
+  o.train.out_dir = dir + "/run";
+  o.train.batch_size = 2;
+  o.train.num_steps = 2;
+  o.train.threads = 2;
+  o.train.device = device_.is_cuda() ? "cuda" : "cpu";
+  o.train.checkpoint_every = 0;
+  const auto first = train::train_mono(o);
+  EXPECT_EQ(first.steps, 2);
+  EXPECT_EQ(first.skipped_steps, 0);
+  EXPECT_TRUE(std::isfinite(first.final_loss));
+  o.train.num_steps = 3;
+  o.train.resume = true;
+  const auto resumed = train::train_mono(o);
+  EXPECT_EQ(resumed.steps, 3);
+  EXPECT_TRUE(std::isfinite(resumed.final_loss));
+
+  const auto last = dir + "/run/last.pt";
+  auto on_device = train::load_depth_net(o.depth, last, device_);
+  auto on_cpu = train::load_depth_net(o.depth, last, torch::kCPU);
+  for (const auto& p : on_cpu->parameters()) ASSERT_TRUE(p.device().is_cpu());
+  torch::NoGradGuard no_grad;
+  const auto image = torch::rand({1, 3, 64, 192});
+  const auto a = on_device->forward(image.to(device_)).disp[0];
+  const auto b = on_cpu->forward(image).disp[0];
+  EXPECT_EQ(a.device(), device_);
+  EXPECT_LT(relative_error(a, b), 1e-5);
+}
+
+INSTANTIATE_TEST_SUITE_P(Devices, OnDevice, ::testing::ValuesIn(test_devices()),
+                         [](const ::testing::TestParamInfo<std::string>& info) { return info.param; });
+
+}  // namespace
+}  // namespace fd
