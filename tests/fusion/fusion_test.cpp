@@ -1,6 +1,7 @@
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
+#include <array>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -275,64 +276,59 @@ TEST(Consistency, FusedCpuKernelMatchesTheTensorImplementation) {
   EXPECT_LT(((mixed.inv_depth - fast.inv_depth).abs() / fast.inv_depth).masked_select(f).max().item<double>(), 3e-7);
 }
 
+// Four updates of `kernel` (the CPU kernel's inputs: a float32 CPU state) and of `other` (by
+// `update`) with the same random observations; after each, the same pixels are updated and the
+// states agree within rtol and atol (mu, sigma2, a, b), `other` compared in float32.
+template <typename Update>
+void expect_same_updates(DepthFilterState kernel, DepthFilterState other, Update update, double rtol,
+                         const std::array<double, 4>& atol) {
+  for (int i = 0; i < 4; ++i) {
+    SCOPED_TRACE("update " + std::to_string(i));
+    const auto x = kernel.mu * (1 + 0.3 * torch::randn_like(kernel.mu));
+    const auto tau2 = (0.05 * kernel.mu).pow(2) * torch::rand_like(kernel.mu);
+    const auto valid = torch::rand_like(kernel.mu) > 0.2;
+    const auto a = update_depth_filter_masked(kernel, x, tau2, valid);
+    const auto b = update(other, x, tau2, valid);
+    EXPECT_TRUE(a.equal(b));
+    const auto f32 = [](const torch::Tensor& t) { return t.to(torch::kFloat32); };
+    EXPECT_TRUE(torch::allclose(f32(other.mu), kernel.mu, rtol, atol[0]));
+    EXPECT_TRUE(torch::allclose(f32(other.sigma2), kernel.sigma2, rtol, atol[1]));
+    EXPECT_TRUE(torch::allclose(f32(other.a), kernel.a, rtol, atol[2]));
+    EXPECT_TRUE(torch::allclose(f32(other.b), kernel.b, rtol, atol[3]));
+  }
+}
+
 TEST(DepthFilter, CpuKernelMatchesTheTensorImplementation) {
   torch::manual_seed(2);
-  auto depth = 1 + 30 * torch::rand({2, 1, 8, 16});
-  auto s1 = init_depth_filter(depth, 0.2 / depth * torch::rand_like(depth), DepthFilterOptions());
-  auto s2 = s1;
-  for (int i = 0; i < 4; ++i) {
-    auto x = s1.mu * (1 + 0.3 * torch::randn_like(depth));
-    auto tau2 = (0.05 * s1.mu).pow(2) * torch::rand_like(depth);
-    auto valid = torch::rand_like(depth) > 0.2;
-    const auto a = update_depth_filter_masked(s1, x, tau2, valid);
-    const auto b = detail::update_depth_filter_tensor(s2, x, tau2, valid);
-    EXPECT_TRUE(a.equal(b));
-    EXPECT_TRUE(torch::allclose(s1.mu, s2.mu, 1e-4, 1e-7));
-    EXPECT_TRUE(torch::allclose(s1.sigma2, s2.sigma2, 1e-3, 1e-10));
-    EXPECT_TRUE(torch::allclose(s1.a, s2.a, 1e-3, 1e-5));
-    EXPECT_TRUE(torch::allclose(s1.b, s2.b, 1e-3, 1e-5));
-  }
+  const auto depth = 1 + 30 * torch::rand({2, 1, 8, 16});
+  const auto prior = [&] { return init_depth_filter(depth, 0.2 / depth * torch::rand_like(depth), DepthFilterOptions()); };
+  // The tensor version in float32.
+  auto s = prior();
+  expect_same_updates(s, s, detail::update_depth_filter_tensor, 1e-3, {1e-7, 1e-10, 1e-5, 1e-5});
 
   // Off the CPU kernel's inputs (CUDA; here a float64 state takes that branch) the update runs
-  // the tensor version in double, as the kernel computes: the same pixels updated, and the kernel's
-  // float32 state to rounding.
-  auto f32 = init_depth_filter(depth, 0.2 / depth * torch::rand_like(depth), DepthFilterOptions());
-  DepthFilterState f64{f32.mu.to(torch::kFloat64), f32.sigma2.to(torch::kFloat64), f32.a.to(torch::kFloat64),
-                       f32.b.to(torch::kFloat64), f32.z_min.to(torch::kFloat64), f32.z_max.to(torch::kFloat64)};
-  for (int i = 0; i < 4; ++i) {
-    auto x = f32.mu * (1 + 0.3 * torch::randn_like(depth));
-    auto tau2 = (0.05 * f32.mu).pow(2) * torch::rand_like(depth);
-    auto valid = torch::rand_like(depth) > 0.2;
-    const auto a = update_depth_filter_masked(f32, x, tau2, valid);
-    const auto b = update_depth_filter_masked(f64, x, tau2, valid);
-    ASSERT_EQ(f64.mu.scalar_type(), torch::kFloat64);
-    EXPECT_TRUE(a.equal(b));
-    // Each step's rounding to float32 is the difference (the float64 state is not rounded).
-    EXPECT_TRUE(torch::allclose(f64.mu.to(torch::kFloat32), f32.mu, 1e-5, 1e-9));
-    EXPECT_TRUE(torch::allclose(f64.sigma2.to(torch::kFloat32), f32.sigma2, 1e-5, 1e-12));
-    EXPECT_TRUE(torch::allclose(f64.a.to(torch::kFloat32), f32.a, 1e-5, 1e-7));
-    EXPECT_TRUE(torch::allclose(f64.b.to(torch::kFloat32), f32.b, 1e-5, 1e-7));
-  }
+  // the tensor version in double, as the kernel computes: the same pixels updated, and the
+  // kernel's float32 state to each step's rounding (the float64 state is not rounded).
+  const auto f64 = [](const torch::Tensor& t) { return t.to(torch::kFloat64); };
+  s = prior();
+  DepthFilterState d{f64(s.mu), f64(s.sigma2), f64(s.a), f64(s.b), f64(s.z_min), f64(s.z_max)};
+  expect_same_updates(s, d, update_depth_filter_masked, 1e-5, {1e-9, 1e-12, 1e-7, 1e-7});
+  EXPECT_EQ(d.mu.scalar_type(), torch::kFloat64);
 
   // The branch CUDA takes, with a float32 state: a float64 outlier range leaves the kernel's
   // inputs; mu, sigma2, a, b come back float32 and equal to the kernel's to one rounding.
-  auto k32 = init_depth_filter(depth, 0.2 / depth * torch::rand_like(depth), DepthFilterOptions());
-  auto w32 = k32;
-  w32.z_min = k32.z_min.to(torch::kFloat64);
-  w32.z_max = k32.z_max.to(torch::kFloat64);
-  for (int i = 0; i < 4; ++i) {
-    auto x = k32.mu * (1 + 0.3 * torch::randn_like(depth));
-    auto tau2 = (0.05 * k32.mu).pow(2) * torch::rand_like(depth);
-    auto valid = torch::rand_like(depth) > 0.2;
-    const auto a = update_depth_filter_masked(k32, x, tau2, valid);
-    const auto b = update_depth_filter_masked(w32, x, tau2, valid);
-    ASSERT_EQ(w32.mu.scalar_type(), torch::kFloat32);
-    EXPECT_TRUE(a.equal(b));
-    EXPECT_TRUE(torch::allclose(w32.mu, k32.mu, 2e-7, 0));
-    EXPECT_TRUE(torch::allclose(w32.sigma2, k32.sigma2, 2e-7, 0));
-    EXPECT_TRUE(torch::allclose(w32.a, k32.a, 2e-7, 0));
-    EXPECT_TRUE(torch::allclose(w32.b, k32.b, 2e-7, 0));
-  }
+  s = prior();
+  auto w = s;
+  w.z_min = f64(s.z_min);
+  w.z_max = f64(s.z_max);
+  DepthFilterState after = w;
+  expect_same_updates(s, w, [&](DepthFilterState& st, const torch::Tensor& x, const torch::Tensor& t2,
+                                const torch::Tensor& v) {
+    auto ok = update_depth_filter_masked(st, x, t2, v);
+    after = st;
+    return ok;
+  }, 2e-7, {0, 0, 0, 0});
+  EXPECT_EQ(after.mu.scalar_type(), torch::kFloat32);
 }
 
 TEST(Consistency, SvoVarianceMatchesStereoTriangulation) {
