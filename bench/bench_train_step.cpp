@@ -1,8 +1,13 @@
 // Training-step throughput of DepthNet + PoseNet (Monodepth2's step: ResNet-18 depth, separate
 // ResNet-18 PoseNet, frames {0,-1,+1}, 4 scales, full-resolution L_mono), and the machine's sgemm
 // peak for the achieved-GFLOP/s ratio.
-//   bench_train_step [--height H --width W --batch B --steps N --warmup K --threads T --profile 1|N --bf16 1
-//                    --channels-last 1 --mkldnn 0 --zero-grad 1 --torch-adam 1 --uncertainty 1 --ab 1|2|3]
+//   bench_train_step [--device cpu|cuda|cuda:N --height H --width W --batch B --steps N --warmup K --threads T
+//                    --profile 1|N --bf16 1 --channels-last 1 --mkldnn 0 --zero-grad 1 --torch-adam 1
+//                    --uncertainty 1 --ab 1|2|3]
+// --device cuda (the GPU figure: --height 192 --width 640 --batch 12) runs the step on the
+// GPU, waits for its kernels before reading the clock, bf16 autocast there is CUDA's, and the
+// peak is that GPU's float32 matrix product (TF32 as LibTorch's defaults leave it).
+// (--profile measures CPU time per operator: on CUDA, the launches, not the kernels.)
 // Prints one line per configuration: median img/s over the timed steps. --profile 1 adds one
 // step under LibTorch's profiler and prints where its time goes: self time per operator (time in
 // the operator minus the operators it called), the top 15 (--profile N > 1: the top N) and the
@@ -47,14 +52,21 @@ double median(std::vector<double> v) {
   return v[v.size() / 2];
 }
 
-double sgemm_gflops() {
-  const int64_t n = 2048;
-  auto a = torch::rand({n, n}), b = torch::rand({n, n});
+// Waits for the device's queued kernels (a no-op on the CPU).
+void sync(const torch::Device& device) {
+  if (device.is_cuda()) torch::cuda::synchronize(device.index());
+}
+
+double sgemm_gflops(const torch::Device& device) {
+  const int64_t n = device.is_cuda() ? 8192 : 2048;
+  auto a = torch::rand({n, n}, device), b = torch::rand({n, n}, device);
   torch::mm(a, b);
+  sync(device);
   std::vector<double> rates;
   for (int i = 0; i < 5; ++i) {
     const auto t0 = std::chrono::steady_clock::now();
     auto c = torch::mm(a, b);
+    sync(device);
     const double dt = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     rates.push_back(2.0 * n * n * n / dt / 1e9);
   }
@@ -101,13 +113,15 @@ void print_profile(const torch::autograd::profiler::thread_event_lists& lists, d
 
 }  // namespace
 
-int main(int argc, char** argv) {
+int run(int argc, char** argv) {
   int height = 96, width = 320, batch = 4, steps = 8, warmup = 2, threads = 0, profile = 0, bf16 = 0, channels_last = 0, mkldnn = 1, zero_grad = 0,
       torch_adam = 0, uncertainty = 0, aten_layers = 0, ab = 0;
+  std::string device_spec = "cpu";
   for (int i = 1; i + 1 < argc; i += 2) {
     const std::string k = argv[i];
     const int v = std::atoi(argv[i + 1]);
-    if (k == "--height") height = v;
+    if (k == "--device") device_spec = argv[i + 1];
+    else if (k == "--height") height = v;
     else if (k == "--width") width = v;
     else if (k == "--batch") batch = v;
     else if (k == "--steps") steps = v;
@@ -127,17 +141,22 @@ int main(int argc, char** argv) {
                "--ab must be 0 (off), 1 (Adam), 2 (uncertainty heads) or 3 (pooling, padding, heads), got ", ab);
   const int n_threads = fd::core::set_num_threads(threads);
   at::globalContext().setUserEnabledMkldnn(mkldnn != 0);
+  // resolve_device refuses cuda without CUDA or past the visible GPUs, naming the value.
+  const torch::Device device = fd::train::resolve_device(device_spec);
   torch::manual_seed(0);
   fd::nets::DepthNet depth{fd::nets::DepthNetOptions{}};
   fd::nets::PoseNet pose{fd::nets::PoseNetOptions{}};
+  depth->to(device);
+  pose->to(device);
   std::vector<torch::Tensor> params = depth->parameters();
   for (auto& p : pose->parameters()) params.push_back(p);
   // The trainer's FusedAdam; --torch-adam 1 steps it with LibTorch's Adam::step (the same state).
   fd::train::FusedAdam optimizer(params, torch::optim::AdamOptions(1e-4));
   auto K = fd::geometry::monodepth2_kitti_intrinsics(width, height).unsqueeze(0).expand({batch, 4, 4}).contiguous();
-  auto inv_K = torch::linalg::inv(K);
+  auto inv_K = torch::linalg::inv(K).to(device);
+  K = K.to(device);
   std::vector<torch::Tensor> images;
-  for (int i = 0; i < 3; ++i) images.push_back(torch::rand({batch, 3, height, width}));
+  for (int i = 0; i < 3; ++i) images.push_back(torch::rand({batch, 3, height, width}).to(device));
   if (channels_last) {
     for (auto& p : params) {
       if (p.dim() == 4) p.set_data(p.data().contiguous(torch::MemoryFormat::ChannelsLast));
@@ -157,13 +176,17 @@ int main(int argc, char** argv) {
     const bool use_torch_adam = torch_adam != 0 || (before && ab == 1);
     const bool use_uncertainty = uncertainty != 0 || (before && ab == 2);
     fd::nets::detail::set_cpu_layer_kernels_enabled(!(aten_layers != 0 || (before && ab == 3)));
+    sync(device);
     const auto t0 = std::chrono::steady_clock::now();
     if (zero_grad) {
       optimizer.zero_grad();  // the gradients filled with zeros (the "before" of that lever)
     } else {
       fd::train::clear_gradients(params);  // as the trainer does
     }
-    if (bf16) {
+    if (bf16 && device.is_cuda()) {
+      at::autocast::set_enabled(true);
+      at::autocast::set_autocast_gpu_dtype(at::kBFloat16);
+    } else if (bf16) {
       at::autocast::set_cpu_enabled(true);
       at::autocast::set_autocast_cpu_dtype(at::kBFloat16);
     }
@@ -176,6 +199,7 @@ int main(int argc, char** argv) {
     if (bf16) {
       // The networks under autocast, the geometry and the loss in float32.
       at::autocast::set_cpu_enabled(false);
+      at::autocast::set_enabled(false);
       for (auto& d : in.disp) d = d.to(torch::kFloat32);
     }
     in.K = K;
@@ -188,6 +212,7 @@ int main(int argc, char** argv) {
     } else {
       optimizer.step();
     }
+    sync(device);
     const double dt = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     if (profiling) {
       print_profile(torch::autograd::profiler::disableProfilerLegacy(), dt * 1e3, profile > 1 ? profile : 15);
@@ -211,7 +236,7 @@ int main(int argc, char** argv) {
   const double ips = batch / median(times);
   // ~107 GFLOP of convolution per 192x640 image for this step (REFERENCE.md), scaled by pixels.
   const double gflop_per_image = 107.0 * (static_cast<double>(height) * width) / (192.0 * 640.0);
-  const double peak = sgemm_gflops();
+  const double peak = sgemm_gflops(device);
   // Every lever that is not at its default, so that combinations read as they ran.
   std::string label;
   if (channels_last) label += " channels-last";
@@ -220,9 +245,19 @@ int main(int argc, char** argv) {
   if (torch_adam) label += " torch-adam";
   if (uncertainty) label += " uncertainty-heads";
   if (aten_layers) label += " aten-pool-pad-heads";
+  if (device.is_cuda()) label += " on " + device.str();
   std::printf("cpp train step %dx%d batch %d threads %d%s%s: %.3f img/s (median of %d steps), "
               "%.1f GFLOP/s achieved, sgemm peak %.1f GFLOP/s (%.0f %%)\n",
               height, width, batch, n_threads, bf16 ? " bf16" : "", label.c_str(), ips, steps, ips * gflop_per_image, peak,
               100.0 * ips * gflop_per_image / peak);
   return 0;
+}
+
+int main(int argc, char** argv) {
+  try {
+    return run(argc, argv);
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "bench_train_step: error: %s\n", fd::core::first_line(e.what()).c_str());
+    return 1;
+  }
 }
