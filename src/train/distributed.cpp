@@ -4,6 +4,7 @@
 
 #include <torch/csrc/distributed/c10d/ProcessGroupGloo.hpp>
 #include <torch/csrc/distributed/c10d/TCPStore.hpp>
+#include <torch/version.h>
 
 // An upstream LibTorch with CUDA and NCCL defines USE_C10D_NCCL for its users (torch_cuda's
 // public compile definitions); its ProcessGroupNCCL.hpp needs nccl.h and the CUDA headers.
@@ -106,9 +107,18 @@ std::string select_backend(const std::string& spec, const torch::Device& device,
   return nccl && device.is_cuda() && !gpu_shared ? "nccl" : "gloo";
 }
 
+// LibTorch 1.x's ProcessGroupGloo and ProcessGroupNCCL derive from ProcessGroup; from 2.0 on
+// they are Backends (ProcessGroup dispatches to them). (Written to 2.x's headers as documented;
+// compiled here against 1.13 only.)
+#if TORCH_VERSION_MAJOR >= 2
+using CommGroup = c10d::Backend;
+#else
+using CommGroup = c10d::ProcessGroup;
+#endif
+
 struct Distributed::Impl {
   c10::intrusive_ptr<c10d::Store> store;
-  c10::intrusive_ptr<c10d::ProcessGroup> group;
+  c10::intrusive_ptr<CommGroup> group;
   // Where the collectives' tensors must be: the CPU for Gloo, the training GPU for NCCL.
   torch::Device device{torch::kCPU};
 
@@ -142,7 +152,10 @@ Distributed::Distributed(const DistributedOptions& options) : options_(options) 
       // GPU; with it, c10d's watchdog aborts the process (SIGABRT, its own message) once the
       // timeout has passed. Not our one-line error, and not within seconds as with Gloo, but no
       // hang. A launcher's own setting wins.
-      ::setenv(c10d::NCCL_ASYNC_ERROR_HANDLING, "1", /*overwrite=*/0);
+      // (LibTorch 2.x names it TORCH_NCCL_ASYNC_ERROR_HANDLING and handles errors by default.)
+#if TORCH_VERSION_MAJOR < 2
+      ::setenv("NCCL_ASYNC_ERROR_HANDLING", "1", /*overwrite=*/0);
+#endif
       auto no = c10d::ProcessGroupNCCL::Options::create();
       no->timeout = timeout;
       impl_->group = c10::make_intrusive<c10d::ProcessGroupNCCL>(impl_->store, options.rank, options.world_size, no);
