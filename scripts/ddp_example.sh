@@ -4,12 +4,14 @@
 # WORLD_SIZE, LOCAL_RANK, MASTER_ADDR, MASTER_PORT), or through torchrun (Debian's python3-torch)
 # or Open MPI's mpirun (openmpi-bin). train.batch_size is per process; rank 0 writes log.csv and
 # the checkpoints.
-#   scripts/ddp_example.sh [--quick] [--nproc N] [--launch env|torchrun|mpirun] [--out DIR]
+#   scripts/ddp_example.sh [--quick] [--nproc N] [--launch env|torchrun|mpirun] [--device D] [--out DIR]
+#   (--device: train.device, default cpu; cuda gives rank r GPU r mod the visible GPUs, NCCL where
+#   built unless processes share a GPU)
 #   (--torchrun = --launch torchrun)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bin="${FUSIONDEPTH_BIN:-build/fusiondepth}"
-quick=0 nproc=2 launch=env out=runs/ddp_example
+quick=0 nproc=2 launch=env out=runs/ddp_example device=cpu
 while [ $# -gt 0 ]; do
   case "$1" in
     --quick) quick=1 ;;
@@ -17,7 +19,8 @@ while [ $# -gt 0 ]; do
     --torchrun) launch=torchrun ;;
     --launch) launch="$2"; shift ;;
     --out) out="$2"; shift ;;
-    *) echo "usage: $0 [--quick] [--nproc N] [--launch env|torchrun|mpirun] [--out DIR]"; exit 2 ;;
+    --device) device="$2"; shift ;;
+    *) echo "usage: $0 [--quick] [--nproc N] [--launch env|torchrun|mpirun] [--device D] [--out DIR]"; exit 2 ;;
   esac
   shift
 done
@@ -33,7 +36,7 @@ threads=$(( $(nproc) / nproc )); [ $threads -ge 1 ] || threads=1
 args=(train_mono --config configs/synthetic/mono.yaml --set "data.root=$out/data" --set data.height=$height
       --set data.width=$width --set data.train_sequences=00 --set data.test_sequences=09 --set data.num_workers=1
       --set train.num_steps=$steps --set train.batch_size=$batch --set train.val_every=0
-      --set train.threads=$threads --set train.device=cpu --set "train.out_dir=$out/run")
+      --set train.threads=$threads --set "train.device=$device" --set "train.out_dir=$out/run")
 port=$((20000 + RANDOM % 30000))
 case "$launch" in
   env) ;;

@@ -1,0 +1,80 @@
+#!/usr/bin/env bash
+# The CUDA checks, as one short script for a machine with a GPU: build against a CUDA LibTorch,
+# run the device-parameterised and distributed unit tests (their cuda instances), a two-process
+# train_mono on the GPU(s) (NCCL with two GPUs or more, Gloo through host memory where the two
+# share one), and the training-step benchmark at the paper's setting (192x640 batch 12) in float32
+# and bf16 autocast, beside 96x320 batch 4.
+#   scripts/gpu_check.sh [--prefix DIR] [--build-dir DIR] [--jobs N] [--no-build]
+# --prefix: the CUDA LibTorch's cmake prefix (libtorch/share/cmake), default $TORCH_PREFIX, else
+# the python3 torch's (torch.utils.cmake_prefix_path). The other dependencies (OpenCV, yaml-cpp,
+# CLI11, GoogleTest, Google Benchmark) must be installed or under CMAKE_PREFIX_PATH already. The
+# code is written against LibTorch 1.13; other versions may not compile. Everything it prints also
+# goes to DIR/gpu_check.txt (and to $OUT/gpu_check.txt where $OUT is set).
+set -uo pipefail
+cd "$(dirname "$0")/.."
+prefix="${TORCH_PREFIX:-}" build=build-cuda jobs=$(nproc) do_build=1
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --prefix) prefix="$2"; shift ;;
+    --build-dir) build="$2"; shift ;;
+    --jobs) jobs="$2"; shift ;;
+    --no-build) do_build=0 ;;
+    *) echo "usage: $0 [--prefix DIR] [--build-dir DIR] [--jobs N] [--no-build]"; exit 2 ;;
+  esac
+  shift
+done
+mkdir -p "$build"
+log="$build/gpu_check.txt"
+exec > >(tee "$log") 2>&1
+status=0
+step() { echo; echo "== $*"; }
+run() {  # run CMD...: runs it, and a failure marks the check failed without stopping the rest
+  "$@"
+  local rc=$?
+  [ $rc -eq 0 ] || { echo "FAILED (exit $rc): $*"; status=1; }
+  return $rc
+}
+
+step "machine"
+date -u
+nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv 2>&1 || echo "nvidia-smi: not found"
+if [ -z "$prefix" ] && command -v python3 > /dev/null; then
+  prefix=$(python3 -c 'import torch; print(torch.utils.cmake_prefix_path)' 2>/dev/null || true)
+fi
+echo "LibTorch cmake prefix: ${prefix:-(none: the default CMake search)}"
+version_h=$(ls "$prefix"/../../include/torch/csrc/api/include/torch/version.h 2>/dev/null | head -1)
+[ -n "$version_h" ] && grep -h "define TORCH_VERSION_M" "$version_h"
+
+if [ $do_build -eq 1 ]; then
+  step "configure and build ($jobs jobs)"
+  args=(-S . -B "$build" -DCMAKE_BUILD_TYPE=Release -DFD_USE_TCMALLOC=OFF)
+  [ -n "$prefix" ] && args+=("-DCMAKE_PREFIX_PATH=$prefix${CMAKE_PREFIX_PATH:+;$CMAKE_PREFIX_PATH}")
+  command -v ninja > /dev/null && args+=(-G Ninja)
+  run cmake "${args[@]}" || exit 1
+  start=$(date +%s)
+  run cmake --build "$build" -j "$jobs" --target fusiondepth_cli fusiondepth_tests bench_train_step || exit 1
+  echo "built in $(( $(date +%s) - start )) s"
+fi
+
+step "unit tests on the devices (cpu and cuda instances), device choice, backends, pinned batches"
+run "$build/tests/fusiondepth_tests" --gtest_brief=1 \
+  --gtest_filter='Devices/OnDevice.*:Devices.*:Distributed.*:DataLoader.PinsBatchesOnlyWhereCudaIsAvailable:Autocast.*'
+"$build/tests/fusiondepth_tests" --gtest_list_tests --gtest_filter='Devices/OnDevice.*' | grep -q cuda ||
+  { echo "FAILED: no cuda instance of Devices/OnDevice: this LibTorch or machine has no CUDA"; status=1; }
+
+step "two processes of train_mono on the GPU(s)"
+FUSIONDEPTH_BIN="$build/fusiondepth" run scripts/ddp_example.sh --quick --nproc 2 --device cuda \
+  --out "$build/ddp_cuda"
+
+step "training step, float32 and bf16 autocast"
+for shape in "192 640 12" "96 320 4"; do
+  set -- $shape
+  for bf16 in 0 1; do
+    run "$build/bench/bench_train_step" --device cuda --height "$1" --width "$2" --batch "$3" --steps 10 \
+      --warmup 3 --bf16 $bf16
+  done
+done
+
+step "done: $([ $status -eq 0 ] && echo "all checks passed" || echo "some checks FAILED")"
+[ -n "${OUT:-}" ] && cp "$log" "$OUT/gpu_check.txt"
+exit $status
