@@ -6,7 +6,7 @@
 //                    --uncertainty 1 --ab 1|2|3]
 // --device cuda (the GPU figure: --height 192 --width 640 --batch 12) runs the step on the
 // GPU, waits for its kernels before reading the clock, bf16 autocast there is CUDA's, and the
-// peak is that GPU's float32 matrix product (TF32 as LibTorch's defaults leave it).
+// peak is that GPU's float32 matrix product, with TF32 as cuDNN's convolutions use it.
 // (--profile measures CPU time per operator: on CUDA, the launches, not the kernels.)
 // Prints one line per configuration: median img/s over the timed steps. --profile 1 adds one
 // step under LibTorch's profiler and prints where its time goes: self time per operator (time in
@@ -58,6 +58,10 @@ void sync(const torch::Device& device) {
 }
 
 double sgemm_gflops(const torch::Device& device) {
+  // On a GPU the step's convolutions run with cuDNN's TF32 setting (LibTorch's default: on), so
+  // the peak's matrix product takes the same (cuBLAS's default is off).
+  const bool tf32_cublas = at::globalContext().allowTF32CuBLAS();
+  if (device.is_cuda()) at::globalContext().setAllowTF32CuBLAS(at::globalContext().allowTF32CuDNN());
   const int64_t n = device.is_cuda() ? 8192 : 2048;
   auto a = torch::rand({n, n}, device), b = torch::rand({n, n}, device);
   torch::mm(a, b);
@@ -70,6 +74,7 @@ double sgemm_gflops(const torch::Device& device) {
     const double dt = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     rates.push_back(2.0 * n * n * n / dt / 1e9);
   }
+  at::globalContext().setAllowTF32CuBLAS(tf32_cublas);
   return median(rates);
 }
 
@@ -245,7 +250,9 @@ int run(int argc, char** argv) {
   if (torch_adam) label += " torch-adam";
   if (uncertainty) label += " uncertainty-heads";
   if (aten_layers) label += " aten-pool-pad-heads";
-  if (device.is_cuda()) label += " on " + device.str();
+  if (device.is_cuda()) {
+    label += " on " + device.str() + (at::globalContext().allowTF32CuDNN() ? " (TF32 convolutions and peak)" : "");
+  }
   std::printf("cpp train step %dx%d batch %d threads %d%s%s: %.3f img/s (median of %d steps), "
               "%.1f GFLOP/s achieved, sgemm peak %.1f GFLOP/s (%.0f %%)\n",
               height, width, batch, n_threads, bf16 ? " bf16" : "", label.c_str(), ips, steps, ips * gflop_per_image, peak,

@@ -5,7 +5,7 @@
 # share one), and the training-step benchmark at the paper's setting (192x640 batch 12) in float32
 # and bf16 autocast, beside 96x320 batch 4.
 #   scripts/gpu_check.sh [--prefix DIR] [--build-dir DIR] [--jobs N] [--no-build]
-# --prefix: the CUDA LibTorch's cmake prefix (libtorch/share/cmake), default $TORCH_PREFIX, else
+# --prefix: the CUDA LibTorch (libtorch or libtorch/share/cmake), default $TORCH_PREFIX, else
 # the python3 torch's (torch.utils.cmake_prefix_path). The other dependencies (OpenCV, yaml-cpp,
 # CLI11, GoogleTest, Google Benchmark) must be installed or under CMAKE_PREFIX_PATH already. The
 # code is written against LibTorch 1.13; other versions may not compile. Everything it prints also
@@ -25,7 +25,8 @@ while [ $# -gt 0 ]; do
 done
 mkdir -p "$build"
 log="$build/gpu_check.txt"
-exec > >(tee "$log") 2>&1
+# tee writes the $OUT copy itself: a cp at the end races with tee (the summary line can be missing).
+exec > >(tee "$log" ${OUT:+"$OUT/gpu_check.txt"}) 2>&1
 status=0
 step() { echo; echo "== $*"; }
 run() {  # run CMD...: runs it, and a failure marks the check failed without stopping the rest
@@ -42,7 +43,9 @@ if [ -z "$prefix" ] && command -v python3 > /dev/null; then
   prefix=$(python3 -c 'import torch; print(torch.utils.cmake_prefix_path)' 2>/dev/null || true)
 fi
 echo "LibTorch cmake prefix: ${prefix:-(none: the default CMake search)}"
-version_h=$(ls "$prefix"/../../include/torch/csrc/api/include/torch/version.h 2>/dev/null | head -1)
+# version.h: under libtorch/include; the prefix is libtorch or libtorch/share/cmake.
+version_h=$(ls "$prefix"/include/torch/csrc/api/include/torch/version.h \
+  "$prefix"/../../include/torch/csrc/api/include/torch/version.h 2>/dev/null | head -1)
 [ -n "$version_h" ] && grep -h "define TORCH_VERSION_M" "$version_h"
 
 if [ $do_build -eq 1 ]; then
@@ -76,5 +79,4 @@ for shape in "192 640 12" "96 320 4"; do
 done
 
 step "done: $([ $status -eq 0 ] && echo "all checks passed" || echo "some checks FAILED")"
-[ -n "${OUT:-}" ] && cp "$log" "$OUT/gpu_check.txt"
 exit $status

@@ -152,8 +152,8 @@ Distributed::Distributed(const DistributedOptions& options) : options_(options) 
       // GPU; with it, c10d's watchdog aborts the process (SIGABRT, its own message) once the
       // timeout has passed. Not our one-line error, and not within seconds as with Gloo, but no
       // hang. A launcher's own setting wins.
-      // (LibTorch 2.x names it TORCH_NCCL_ASYNC_ERROR_HANDLING and handles errors by default.)
-#if TORCH_VERSION_MAJOR < 2
+      // (From LibTorch 2.2 on it is TORCH_NCCL_ASYNC_ERROR_HANDLING, on by default.)
+#if TORCH_VERSION_MAJOR < 2 || (TORCH_VERSION_MAJOR == 2 && TORCH_VERSION_MINOR < 2)
       ::setenv("NCCL_ASYNC_ERROR_HANDLING", "1", /*overwrite=*/0);
 #endif
       auto no = c10d::ProcessGroupNCCL::Options::create();

@@ -1,9 +1,11 @@
 // Device-parameterised tests: each runs once per available device (cpu always, cuda:0 where this
 // LibTorch has CUDA and a GPU is visible) and compares what the device computes with a CPU
-// reference. On the CPU instance the reference runs ATen's layers instead of our CPU kernels
-// (nets::detail::set_cpu_layer_kernels_enabled(false)), or the tensor version of the fusion
-// kernels in double, so it compares two implementations there too; the CUDA instance is what
-// checks the CUDA path (`ctest -R OnDevice` on a GPU machine). TF32 is off for the comparison.
+// reference. On the CPU instance the DepthNet reference runs ATen's layers instead of our CPU
+// kernels (nets::detail::set_cpu_layer_kernels_enabled(false)) and the fusion reference the double
+// tensor version, so those compare two implementations there; the PoseNet differs only in its max
+// pooling, and the Cascade MVSNet, L_mono and train_mono parts run the same code on both sides
+// (self-comparisons on CPU). The CUDA instance is what checks the CUDA path (`ctest -R OnDevice`
+// on a GPU machine). TF32 is off for the comparisons (and restored after each test).
 #include <gtest/gtest.h>
 #include <ATen/Context.h>
 #include <torch/torch.h>
@@ -41,6 +43,12 @@ double relative_error(const torch::Tensor& a, const torch::Tensor& b) {
   return ((x - y).norm() / y.norm().clamp_min(1e-30)).item<double>();
 }
 
+// The fraction of elements with |a - b| > tol max|b|.
+double fraction_off(const torch::Tensor& a, const torch::Tensor& b, double tol) {
+  const auto x = a.detach().to(torch::kCPU, torch::kFloat64), y = b.detach().to(torch::kCPU, torch::kFloat64);
+  return ((x - y).abs() > tol * y.abs().max()).to(torch::kFloat64).mean().item<double>();
+}
+
 // The CPU reference: ATen's layers (not our CPU kernels) while it lives.
 class AtenLayers {
  public:
@@ -52,12 +60,17 @@ class OnDevice : public ::testing::TestWithParam<std::string> {
  protected:
   void SetUp() override {
     device_ = torch::Device(GetParam() == "cuda" ? torch::Device(torch::kCUDA, 0) : torch::Device(torch::kCPU));
-    if (device_.is_cuda()) {
-      at::globalContext().setAllowTF32CuDNN(false);
-      at::globalContext().setAllowTF32CuBLAS(false);
-    }
+    tf32_cudnn_ = at::globalContext().allowTF32CuDNN();
+    tf32_cublas_ = at::globalContext().allowTF32CuBLAS();
+    at::globalContext().setAllowTF32CuDNN(false);
+    at::globalContext().setAllowTF32CuBLAS(false);
+  }
+  void TearDown() override {  // as the other tests of the process expect
+    at::globalContext().setAllowTF32CuDNN(tf32_cudnn_);
+    at::globalContext().setAllowTF32CuBLAS(tf32_cublas_);
   }
   torch::Device device_{torch::kCPU};
+  bool tf32_cudnn_ = true, tf32_cublas_ = false;
 };
 
 // The same weights on the device and on the CPU give the same DepthNet outputs (every scale, both
@@ -105,14 +118,17 @@ TEST_P(OnDevice, NetworksAndTheirGradientsMatchTheCpu) {
   nets::PoseNet pose;
   pose->eval();
   const auto a = torch::rand({2, 3, 64, 192}), b = torch::rand({2, 3, 64, 192});
-  torch::Tensor pose_ref;
+  // The 6-DoF parameters, not the 4x4 matrices (whose norm is the identity's: a 1e-4 relative
+  // error there is ~30 % of these ~1e-3 translations).
+  nets::PoseParameters pose_ref;
   {
     AtenLayers aten;
-    pose_ref = pose->forward(a, b, -1);
+    pose_ref = pose->forward_parameters(b, a);
   }
   pose->to(device_);
-  const auto pose_out = pose->forward(a.to(device_), b.to(device_), -1);
-  EXPECT_LT(relative_error(pose_out, pose_ref), 1e-4);
+  const auto pose_out = pose->forward_parameters(b.to(device_), a.to(device_));
+  EXPECT_LT(relative_error(pose_out.axis_angle, pose_ref.axis_angle), 1e-4);
+  EXPECT_LT(relative_error(pose_out.translation, pose_ref.translation), 1e-4);
 
   nets::CascadeMvsOptions mo;
   mo.num_depths = {8, 4, 2};
@@ -133,8 +149,8 @@ TEST_P(OnDevice, NetworksAndTheirGradientsMatchTheCpu) {
   }
 }
 
-// Monodepth2's loss (warps, SSIM + L1, per-pixel minimum, smoothness; auto-masking off, its tie
-// noise comes from the device's generator) and its gradient in the disparities.
+// Monodepth2's loss (warps, SSIM + L1, per-pixel minimum, auto-masking, smoothness) and its
+// gradient in the disparities.
 TEST_P(OnDevice, MonoLossAndItsGradientMatchTheCpu) {
   torch::manual_seed(4);
   const int64_t h = 32, w = 96;
@@ -153,8 +169,10 @@ TEST_P(OnDevice, MonoLossAndItsGradientMatchTheCpu) {
   std::vector<torch::Tensor> disp_cpu;
   for (int s = 0; s < 4; ++s) disp_cpu.push_back((0.05 + 0.5 * torch::rand({2, 1, h >> s, w >> s})).requires_grad_());
   losses::MonoLossOptions lo;
-  lo.automask = false;
   in.disp = disp_cpu;
+  // The auto-masking's tie noise is drawn from the CPU generator on every device: the same seed
+  // before each call gives both the same noise.
+  torch::manual_seed(40);
   const auto ref = losses::mono_loss(in, lo);
   ref.total.backward();
 
@@ -167,11 +185,18 @@ TEST_P(OnDevice, MonoLossAndItsGradientMatchTheCpu) {
   std::vector<torch::Tensor> disp_dev;
   for (const auto& d : disp_cpu) disp_dev.push_back(d.detach().to(device_).requires_grad_());
   dev.disp = disp_dev;
+  torch::manual_seed(40);
   const auto out = losses::mono_loss(dev, lo);
   EXPECT_EQ(out.total.device(), device_);
   EXPECT_NEAR(out.total.item<double>(), ref.total.item<double>(), 1e-5 * std::abs(ref.total.item<double>()));
   out.total.backward();
-  for (int s = 0; s < 4; ++s) EXPECT_LT(relative_error(disp_dev[s].grad(), disp_cpu[s].grad()), 1e-3) << "scale " << s;
+  EXPECT_NEAR(out.automask_fraction, ref.automask_fraction, 1e-3);
+  // A pixel whose per-pixel minimum (or auto-mask) falls the other way on the device moves its
+  // whole gradient: allow a few such pixels, not a different gradient.
+  for (int s = 0; s < 4; ++s) {
+    EXPECT_LT(fraction_off(disp_dev[s].grad(), disp_cpu[s].grad(), 1e-3), 2e-2) << "scale " << s;
+    EXPECT_LT(relative_error(disp_dev[s].grad(), disp_cpu[s].grad()), 5e-2) << "scale " << s;
+  }
 }
 
 // The consistency check and the filter update on the device give the CPU kernels' pixels and

@@ -280,8 +280,8 @@ TEST(Consistency, FusedCpuKernelMatchesTheTensorImplementation) {
 // `update`) with the same random observations; after each, the same pixels are updated and the
 // states agree within rtol and atol (mu, sigma2, a, b), `other` compared in float32.
 template <typename Update>
-void expect_same_updates(DepthFilterState kernel, DepthFilterState other, Update update, double rtol,
-                         const std::array<double, 4>& atol) {
+void expect_same_updates(DepthFilterState kernel, DepthFilterState other, Update update,
+                         const std::array<double, 4>& rtol, const std::array<double, 4>& atol) {
   for (int i = 0; i < 4; ++i) {
     SCOPED_TRACE("update " + std::to_string(i));
     const auto x = kernel.mu * (1 + 0.3 * torch::randn_like(kernel.mu));
@@ -291,10 +291,10 @@ void expect_same_updates(DepthFilterState kernel, DepthFilterState other, Update
     const auto b = update(other, x, tau2, valid);
     EXPECT_TRUE(a.equal(b));
     const auto f32 = [](const torch::Tensor& t) { return t.to(torch::kFloat32); };
-    EXPECT_TRUE(torch::allclose(f32(other.mu), kernel.mu, rtol, atol[0]));
-    EXPECT_TRUE(torch::allclose(f32(other.sigma2), kernel.sigma2, rtol, atol[1]));
-    EXPECT_TRUE(torch::allclose(f32(other.a), kernel.a, rtol, atol[2]));
-    EXPECT_TRUE(torch::allclose(f32(other.b), kernel.b, rtol, atol[3]));
+    EXPECT_TRUE(torch::allclose(f32(other.mu), kernel.mu, rtol[0], atol[0]));
+    EXPECT_TRUE(torch::allclose(f32(other.sigma2), kernel.sigma2, rtol[1], atol[1]));
+    EXPECT_TRUE(torch::allclose(f32(other.a), kernel.a, rtol[2], atol[2]));
+    EXPECT_TRUE(torch::allclose(f32(other.b), kernel.b, rtol[3], atol[3]));
   }
 }
 
@@ -304,7 +304,7 @@ TEST(DepthFilter, CpuKernelMatchesTheTensorImplementation) {
   const auto prior = [&] { return init_depth_filter(depth, 0.2 / depth * torch::rand_like(depth), DepthFilterOptions()); };
   // The tensor version in float32.
   auto s = prior();
-  expect_same_updates(s, s, detail::update_depth_filter_tensor, 1e-3, {1e-7, 1e-10, 1e-5, 1e-5});
+  expect_same_updates(s, s, detail::update_depth_filter_tensor, {1e-4, 1e-3, 1e-3, 1e-3}, {1e-7, 1e-10, 1e-5, 1e-5});
 
   // Off the CPU kernel's inputs (CUDA; here a float64 state takes that branch) the update runs
   // the tensor version in double, as the kernel computes: the same pixels updated, and the
@@ -312,8 +312,13 @@ TEST(DepthFilter, CpuKernelMatchesTheTensorImplementation) {
   const auto f64 = [](const torch::Tensor& t) { return t.to(torch::kFloat64); };
   s = prior();
   DepthFilterState d{f64(s.mu), f64(s.sigma2), f64(s.a), f64(s.b), f64(s.z_min), f64(s.z_max)};
-  expect_same_updates(s, d, update_depth_filter_masked, 1e-5, {1e-9, 1e-12, 1e-7, 1e-7});
-  EXPECT_EQ(d.mu.scalar_type(), torch::kFloat64);
+  // (`other` is taken by value: check the updated state's dtype inside the update.)
+  expect_same_updates(s, d, [](DepthFilterState& st, const torch::Tensor& x, const torch::Tensor& t2,
+                               const torch::Tensor& v) {
+    auto ok = update_depth_filter_masked(st, x, t2, v);
+    EXPECT_EQ(st.mu.scalar_type(), torch::kFloat64);
+    return ok;
+  }, {1e-5, 1e-5, 1e-5, 1e-5}, {1e-9, 1e-12, 1e-7, 1e-7});
 
   // The branch CUDA takes, with a float32 state: a float64 outlier range leaves the kernel's
   // inputs; mu, sigma2, a, b come back float32 and equal to the kernel's to one rounding.
@@ -327,7 +332,7 @@ TEST(DepthFilter, CpuKernelMatchesTheTensorImplementation) {
     auto ok = update_depth_filter_masked(st, x, t2, v);
     after = st;
     return ok;
-  }, 2e-7, {0, 0, 0, 0});
+  }, {2e-7, 2e-7, 2e-7, 2e-7}, {0, 0, 0, 0});
   EXPECT_EQ(after.mu.scalar_type(), torch::kFloat32);
 }
 
