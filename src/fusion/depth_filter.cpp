@@ -94,13 +94,7 @@ torch::Tensor update_depth_filter_masked(DepthFilterState& s, const torch::Tenso
     // Elsewhere (CUDA) the tensor version, in double as the CPU kernel computes, each state
     // rounded back to its own dtype after the update as the kernel does.
     const auto f64 = [](const torch::Tensor& t) { return t.to(torch::kFloat64); };
-    DepthFilterState d = s;
-    d.mu = f64(s.mu);
-    d.sigma2 = f64(s.sigma2);
-    d.a = f64(s.a);
-    d.b = f64(s.b);
-    d.z_min = f64(s.z_min);
-    d.z_max = f64(s.z_max);
+    DepthFilterState d{f64(s.mu), f64(s.sigma2), f64(s.a), f64(s.b), f64(s.z_min), f64(s.z_max)};
     // x and tau2 in the state's precision, as the kernel reads them.
     const auto in = [&](const torch::Tensor& t) { return f64(t.to(s.mu.scalar_type())); };
     auto ok = detail::update_depth_filter_tensor(d, in(x), in(tau2), valid);

@@ -41,6 +41,8 @@ int env_int(const char* name, int fallback, bool* present = nullptr) {
   return static_cast<int>(v);
 }
 
+bool is_backend_spec(const std::string& spec) { return spec == "auto" || spec == "gloo" || spec == "nccl"; }
+
 
 }  // namespace
 
@@ -68,8 +70,7 @@ DistributedOptions distributed_options_from_environment() {
   o.timeout = std::chrono::seconds(env_int("FUSIONDEPTH_DIST_TIMEOUT", static_cast<int>(o.timeout.count())));
   if (const char* backend = std::getenv("FUSIONDEPTH_DIST_BACKEND")) {
     o.backend = backend;
-    FD_CHECK_ARG(o.backend == "auto" || o.backend == "gloo" || o.backend == "nccl",
-                 "environment variable FUSIONDEPTH_DIST_BACKEND='", core::printable(backend),
+    FD_CHECK_ARG(is_backend_spec(o.backend), "environment variable FUSIONDEPTH_DIST_BACKEND='", core::printable(backend),
                  "' is not one of auto, gloo, nccl");
   }
   return o;
@@ -91,7 +92,7 @@ bool processes_share_a_gpu(const std::string& spec, int cuda_devices, int local_
 }
 
 std::string select_backend(const std::string& spec, const torch::Device& device, bool nccl, bool gpu_shared) {
-  FD_CHECK_ARG(spec == "auto" || spec == "gloo" || spec == "nccl", "FUSIONDEPTH_DIST_BACKEND='",
+  FD_CHECK_ARG(is_backend_spec(spec), "FUSIONDEPTH_DIST_BACKEND='",
                core::printable(spec), "' is not one of auto, gloo, nccl");
   if (spec == "gloo") return spec;
   if (spec == "nccl") {
@@ -122,7 +123,7 @@ struct Distributed::Impl {
   // Where the collectives' tensors must be: the CPU for Gloo, the training GPU for NCCL.
   torch::Device device{torch::kCPU};
 
-  // `t` flattened, contiguous, on `device` (a copy only where it is elsewhere).
+  // `t` contiguous on `device` (a copy only where it is elsewhere).
   torch::Tensor to_comm(const torch::Tensor& t) const { return t.to(device).contiguous(); }
 };
 
@@ -144,10 +145,8 @@ Distributed::Distributed(const DistributedOptions& options) : options_(options) 
     if (backend_ == "nccl") {
 #ifdef FD_HAVE_NCCL
       // Communicators, the barrier and stray allocations use the current device: this rank's.
-      c10::cuda::set_device(options.device.has_index() ? options.device.index() : 0);
-      impl_->device = options.device.has_index()
-                          ? options.device
-                          : torch::Device(torch::kCUDA, static_cast<c10::DeviceIndex>(0));
+      impl_->device = torch::Device(torch::kCUDA, options.device.has_index() ? options.device.index() : 0);
+      c10::cuda::set_device(impl_->device.index());
       // Without asynchronous error handling a collective whose peer died waits forever on the
       // GPU; with it, c10d's watchdog aborts the process (SIGABRT, its own message) once the
       // timeout has passed. Not our one-line error, and not within seconds as with Gloo, but no

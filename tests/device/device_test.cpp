@@ -15,7 +15,6 @@
 #include <string>
 #include <vector>
 
-#include "fusiondepth/data/synthetic.h"
 #include "fusiondepth/fusion/consistency.h"
 #include "fusiondepth/fusion/depth_filter.h"
 #include "fusiondepth/geometry/camera.h"
@@ -27,6 +26,7 @@
 #include "fusiondepth/nets/pose_net.h"
 #include "fusiondepth/train/mono_trainer.h"
 #include "test_utils.h"
+#include "train/tiny_mono.h"
 
 namespace fd {
 namespace {
@@ -270,27 +270,9 @@ TEST_P(OnDevice, ConsistencyCheckAndFilterMatchTheCpuKernels) {
 // loads on the CPU (a machine without the device) to the same network.
 TEST_P(OnDevice, TrainMonoResumesAndItsCheckpointLoadsOnTheCpu) {
   const auto dir = testing::temp_dir(GetParam());
-  data::SyntheticOptions so;
-  so.sequences = {"00"};
-  so.frames = 6;
-  so.height = 64;
-  so.width = 192;
-  so.seed = 2;
-  so.velodyne = false;
-  data::make_synthetic(dir + "/data", so);
-  train::MonoTrainerOptions o;
-  o.data.root = dir + "/data";
-  o.data.height = 64;
-  o.data.width = 192;
-  o.data.train_sequences = {"00"};
-  o.data.test_sequences = {"00"};
-  o.data.num_workers = 1;
-  o.depth.init_depth = 10;
+  auto o = testing::tiny_options(testing::tiny_dataset(dir + "/data"), dir + "/run");
   o.pose.source = "posenet";
-  o.train.out_dir = dir + "/run";
-  o.train.batch_size = 2;
   o.train.num_steps = 2;
-  o.train.threads = 2;
   o.train.device = device_.is_cuda() ? "cuda" : "cpu";
   o.train.checkpoint_every = 0;
   const auto first = train::train_mono(o);

@@ -14,12 +14,15 @@
 #include "fusiondepth/train/checkpoint.h"
 #include "fusiondepth/train/mono_trainer.h"
 #include "test_utils.h"
+#include "train/tiny_mono.h"
 
 namespace fd::train {
 namespace {
 
 using fd::testing::error_of;
 using fd::testing::temp_dir;
+using fd::testing::tiny_dataset;
+using fd::testing::tiny_options;
 
 TEST(Augment, ColorJitterIdentityAndHsvRoundTrip) {
   auto images = torch::rand({2, 3, 6, 7});
@@ -65,38 +68,6 @@ TEST(Augment, FlipMirrorsImagesIntrinsicsAndPosesConsistently) {
   auto none = data::augment(batch, o, a);
   EXPECT_TRUE(torch::equal(none.batch.image(1), batch.image(1)));
   EXPECT_EQ(a.state(), (data::augment(batch, o, b), b.state()));
-}
-
-// A tiny synthetic dataset for the training tests (64x192: divisible by the network's stride 32).
-std::string tiny_dataset(const std::string& dir) {
-  data::SyntheticOptions so;
-  so.sequences = {"00", "09"};
-  so.frames = 8;
-  so.height = 64;
-  so.width = 192;
-  so.seed = 2;
-  so.velodyne = false;
-  data::make_synthetic(dir, so);
-  return dir;
-}
-
-MonoTrainerOptions tiny_options(const std::string& root, const std::string& out) {
-  MonoTrainerOptions o;
-  o.data.root = root;
-  o.data.height = 64;
-  o.data.width = 192;
-  o.data.train_sequences = {"00"};
-  o.data.test_sequences = {"09"};
-  o.data.num_workers = 1;
-  o.depth.init_depth = 10;
-  o.pose.source = "gt";
-  o.train.out_dir = out;
-  o.train.batch_size = 2;
-  o.train.lr = 1e-4;
-  o.train.threads = 2;
-  o.train.device = "cpu";
-  o.train.checkpoint_every = 2;
-  return o;
 }
 
 std::vector<std::string> loss_column(const std::string& log) {
