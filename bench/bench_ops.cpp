@@ -51,7 +51,7 @@ void warps(benchmark::State& state, bool with_rays) {
   const int64_t b = state.range(0), h = state.range(1), w = state.range(2);
   torch::manual_seed(0);
   const auto K = fd::geometry::monodepth2_kitti_intrinsics(w, h).unsqueeze(0).expand({b, 4, 4}).contiguous();
-  const auto inv_K = torch::linalg::inv(K);
+  const auto inv_K = torch::linalg_inv(K);
   std::vector<torch::Tensor> sources = {torch::rand({b, 3, h, w}), torch::rand({b, 3, h, w})};
   auto axis_angle = (0.01 * torch::randn({b, 3})).requires_grad_();
   auto translation = (0.1 * torch::randn({b, 3})).requires_grad_();

@@ -35,6 +35,7 @@
 #include <string>
 #include <vector>
 
+#include "fusiondepth/core/autocast.h"
 #include "fusiondepth/core/check.h"
 #include "fusiondepth/core/runtime.h"
 #include "fusiondepth/geometry/camera.h"
@@ -158,7 +159,7 @@ int run(int argc, char** argv) {
   // The trainer's FusedAdam; --torch-adam 1 steps it with LibTorch's Adam::step (the same state).
   fd::train::FusedAdam optimizer(params, torch::optim::AdamOptions(1e-4));
   auto K = fd::geometry::monodepth2_kitti_intrinsics(width, height).unsqueeze(0).expand({batch, 4, 4}).contiguous();
-  auto inv_K = torch::linalg::inv(K).to(device);
+  auto inv_K = torch::linalg_inv(K).to(device);
   K = K.to(device);
   std::vector<torch::Tensor> images;
   for (int i = 0; i < 3; ++i) images.push_back(torch::rand({batch, 3, height, width}).to(device));
@@ -189,11 +190,11 @@ int run(int argc, char** argv) {
       fd::train::clear_gradients(params);  // as the trainer does
     }
     if (bf16 && device.is_cuda()) {
-      at::autocast::set_enabled(true);
-      at::autocast::set_autocast_gpu_dtype(at::kBFloat16);
+      fd::core::set_autocast_enabled(c10::DeviceType::CUDA, true);
+      fd::core::set_autocast_dtype(c10::DeviceType::CUDA, at::kBFloat16);
     } else if (bf16) {
-      at::autocast::set_cpu_enabled(true);
-      at::autocast::set_autocast_cpu_dtype(at::kBFloat16);
+      fd::core::set_autocast_enabled(c10::DeviceType::CPU, true);
+      fd::core::set_autocast_dtype(c10::DeviceType::CPU, at::kBFloat16);
     }
     auto out = use_uncertainty ? depth->forward(images[0]) : depth->forward_disparity(images[0]);
     fd::losses::MonoLossInputs in;
@@ -203,8 +204,8 @@ int run(int argc, char** argv) {
     in.disp = out.disp;
     if (bf16) {
       // The networks under autocast, the geometry and the loss in float32.
-      at::autocast::set_cpu_enabled(false);
-      at::autocast::set_enabled(false);
+      fd::core::set_autocast_enabled(c10::DeviceType::CPU, false);
+      fd::core::set_autocast_enabled(c10::DeviceType::CUDA, false);
       for (auto& d : in.disp) d = d.to(torch::kFloat32);
     }
     in.K = K;

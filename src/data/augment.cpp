@@ -90,7 +90,7 @@ AugmentedBatch augment(const Batch& batch, const AugmentOptions& options, Rng& r
     }
     out.batch.K = batch.K.clone();
     out.batch.K.index_put_({rows}, geometry::flip_intrinsics(batch.K.index({rows}), static_cast<int>(width)));
-    out.batch.inv_K = torch::linalg::inv(out.batch.K.to(torch::kFloat64)).to(torch::kFloat32);
+    out.batch.inv_K = torch::linalg_inv(out.batch.K.to(torch::kFloat64)).to(torch::kFloat32);
     // Mirroring x in every camera and in the world: P' = M P M with M = diag(-1, 1, 1, 1), so
     // relative poses become M src_from_tgt M.
     auto M = torch::diag(torch::tensor({-1.0, 1.0, 1.0, 1.0}, torch::kFloat64)).to(batch.K.device());

@@ -84,7 +84,7 @@ Batch collate(const std::vector<Sample>& samples) {
   for (auto& v : images) batch.images.push_back(torch::stack(v));
   for (auto& v : poses) batch.poses.push_back(torch::stack(v));
   batch.K = torch::stack(Ks);
-  batch.inv_K = torch::linalg::inv(batch.K.to(torch::kFloat64)).to(torch::kFloat32);
+  batch.inv_K = torch::linalg_inv(batch.K.to(torch::kFloat64)).to(torch::kFloat32);
   if (!depths.empty()) batch.depth = torch::stack(depths);
   return batch;
 }

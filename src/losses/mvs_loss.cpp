@@ -65,7 +65,7 @@ MvsLossResult mvs_loss(const nets::MvsOutput& output, const MvsLossInputs& in, c
     } else {
       auto K = geometry::scale_intrinsics(in.K, static_cast<int>(W), static_cast<int>(H), static_cast<int>(w),
                                           static_cast<int>(h));
-      auto inv_K = torch::linalg::inv(K.to(torch::kFloat64)).to(K.dtype());
+      auto inv_K = torch::linalg_inv(K.to(torch::kFloat64)).to(K.dtype());
       auto ref = downsample(in.ref_image, h, w);
       std::vector<torch::Tensor> errors;
       for (size_t s = 0; s < in.src_images.size(); ++s) {

@@ -9,6 +9,7 @@
 #include <utility>
 #include <vector>
 
+#include "fusiondepth/core/autocast.h"
 #include "fusiondepth/core/check.h"
 #include "fusiondepth/geometry/camera.h"
 #include "fusiondepth/geometry/projection.h"
@@ -285,7 +286,7 @@ MvsOutput CascadeMvsNetImpl::forward(const torch::Tensor& ref_image,
   // variance (a difference of two sums: element-wise operations, which autocast leaves alone) are
   // float32; the warps exclude autocast themselves (homography_warp) and the softmax, regression,
   // entropy, f_u and confidence below.
-  const bool autocast = at::autocast::is_cpu_enabled() || at::autocast::is_enabled();
+  const bool autocast = core::any_autocast_enabled();
   auto features = feature_->forward(normalize_image(torch::cat(views, 0)));
   if (autocast) {
     for (auto& f : features) f = f.to(torch::kFloat32);
@@ -410,7 +411,7 @@ torch::Tensor homography_warp(const torch::Tensor& src_feature, const torch::Ten
 
   // P = K_src * src_from_ref * K_ref^-1 maps (d u, d v, d, 1) to the source's homogeneous pixel.
   auto P = torch::bmm(torch::bmm(K_src.to(torch::kFloat64), src_from_ref.to(torch::kFloat64)),
-                      torch::linalg::inv(K_ref.to(torch::kFloat64)))
+                      torch::linalg_inv(K_ref.to(torch::kFloat64)))
                .to(dtype);
   auto rot = P.index({Slice(), Slice(0, 3), Slice(0, 3)});    // [B,3,3]
   auto trans = P.index({Slice(), Slice(0, 3), Slice(3, 4)});  // [B,3,1]

@@ -12,6 +12,8 @@
 #include <cstring>
 #include <vector>
 
+#include "fusiondepth/core/autocast.h"
+
 namespace fd::nets {
 
 namespace detail {
@@ -370,7 +372,7 @@ torch::Tensor conv3x3_one_output(const torch::Tensor& x, const torch::Tensor& we
   const bool kernel = detail::cpu_layer_kernel_applies(x) && (dtype == torch::kFloat32 || dtype == torch::kFloat64) &&
                       weight.scalar_type() == dtype && weight.is_contiguous() && weight.device().is_cpu() &&
                       (!bias.defined() || (bias.scalar_type() == dtype && bias.device().is_cpu())) &&
-                      !at::autocast::is_cpu_enabled();
+                      !core::autocast_enabled(c10::DeviceType::CPU);
   if (!kernel) return torch::conv2d(x, weight, bias);
   const bool grad = torch::GradMode::is_enabled() &&
                     (x.requires_grad() || weight.requires_grad() || (bias.defined() && bias.requires_grad()));

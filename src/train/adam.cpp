@@ -2,13 +2,15 @@
 
 #include <ATen/Parallel.h>
 #include <ATen/record_function.h>
-#include <c10/util/string_utils.h>
 #include <torch/types.h>
 #include <torch/utils.h>
 
 #include <algorithm>
 #include <cmath>
 #include <memory>
+#include <sstream>
+#include <string>
+#include <type_traits>
 
 namespace fd::train {
 
@@ -84,6 +86,20 @@ bool is_dense_float_cpu(const torch::Tensor& t) {
          t.layout() == torch::kStrided && t.is_contiguous();
 }
 
+// torch::optim's state-map key for a parameter's TensorImpl (the only branch of the map's key
+// type is instantiated).
+template <typename Key>
+Key optimizer_state_key(c10::TensorImpl* impl) {
+  if constexpr (std::is_same_v<Key, std::string>) {
+    // LibTorch 1.x: c10::guts::to_string(impl) (gone in 2.x), which streams the pointer.
+    std::ostringstream key;
+    key << impl;
+    return key.str();
+  } else {
+    return impl;  // LibTorch 2.x: the address itself
+  }
+}
+
 }  // namespace
 
 namespace detail {
@@ -105,13 +121,17 @@ void fused_adam_update(const std::string& isa, float* p, const float* g, float* 
 
 }  // namespace detail
 
+decltype(FusedAdam::state_)::key_type FusedAdam::state_key(const torch::Tensor& p) {
+  return optimizer_state_key<decltype(state_)::key_type>(p.unsafeGetTensorImpl());
+}
+
 bool FusedAdam::fusable() const {
   for (const auto& group : param_groups_) {
     if (static_cast<const torch::optim::AdamOptions&>(group.options()).amsgrad()) return false;
     for (const auto& p : group.params()) {
       if (!p.grad().defined()) continue;
       if (!is_dense_float_cpu(p) || !is_dense_float_cpu(p.grad()) || p.grad().sizes() != p.sizes()) return false;
-      const auto it = state_.find(c10::guts::to_string(p.unsafeGetTensorImpl()));
+      const auto it = state_.find(state_key(p));
       if (it != state_.end()) {
         const auto& state = static_cast<const torch::optim::AdamParamState&>(*it->second);
         if (!is_dense_float_cpu(state.exp_avg()) || !is_dense_float_cpu(state.exp_avg_sq()) ||
@@ -142,7 +162,7 @@ torch::Tensor FusedAdam::step(LossClosure closure) {
     for (auto& p : group.params()) {
       if (!p.grad().defined()) continue;
       // The state as torch::optim::Adam keeps it (so save/load and the base step read it).
-      const auto key = c10::guts::to_string(p.unsafeGetTensorImpl());
+      const auto key = state_key(p);
       auto it = state_.find(key);
       if (it == state_.end()) {
         auto fresh = std::make_unique<torch::optim::AdamParamState>();

@@ -43,6 +43,31 @@ int env_int(const char* name, int fallback, bool* present = nullptr) {
 
 bool is_backend_spec(const std::string& spec) { return spec == "auto" || spec == "gloo" || spec == "nccl"; }
 
+// TCPStoreOptions::useLibUV, where LibTorch has it (2.2 on; true by default from 2.4): sets it
+// and says true; without the option, false.
+template <typename Options>
+auto set_use_libuv(Options& o, bool on, int) -> decltype(o.useLibUV = on, bool()) {
+  o.useLibUV = on;
+  return true;
+}
+template <typename Options>
+bool set_use_libuv(Options&, bool, long) {
+  return false;
+}
+
+// The rendezvous store. From LibTorch 2.4 on the server runs on libuv by default, and a build
+// without libuv (Debian's 2.6) refuses that; PyTorch's USE_LIBUV=0 selects the classic server,
+// which such a build falls back to by itself. Clients speak the same protocol either way.
+c10::intrusive_ptr<c10d::Store> make_store(const std::string& addr, c10d::TCPStoreOptions so) {
+  const char* uv = std::getenv("USE_LIBUV");
+  if (uv != nullptr && std::string(uv) == "0") set_use_libuv(so, false, 0);
+  try {
+    return c10::make_intrusive<c10d::TCPStore>(addr, so);
+  } catch (const std::exception& e) {
+    if (std::string(e.what()).find("libuv") == std::string::npos || !set_use_libuv(so, false, 0)) throw;
+  }
+  return c10::make_intrusive<c10d::TCPStore>(addr, so);
+}
 
 }  // namespace
 
@@ -140,7 +165,7 @@ Distributed::Distributed(const DistributedOptions& options) : options_(options) 
     so.numWorkers = static_cast<size_t>(options.world_size);
     so.waitWorkers = true;
     so.timeout = std::chrono::duration_cast<std::chrono::milliseconds>(options.timeout);
-    impl_->store = c10::make_intrusive<c10d::TCPStore>(options.master_addr, so);
+    impl_->store = make_store(options.master_addr, so);
     const auto timeout = std::chrono::duration_cast<std::chrono::milliseconds>(options.timeout);
     if (backend_ == "nccl") {
 #ifdef FD_HAVE_NCCL

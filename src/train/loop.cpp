@@ -19,6 +19,7 @@
 #include <fstream>
 #include <optional>
 
+#include "fusiondepth/core/autocast.h"
 #include "fusiondepth/core/check.h"
 #include "fusiondepth/core/progress.h"
 #include "fusiondepth/core/runtime.h"
@@ -63,26 +64,26 @@ torch::Device resolve_training_device(const std::string& device) {
 AutocastGuard::AutocastGuard(bool enabled, const torch::Device& device) : enabled_(enabled), cuda_(device.is_cuda()) {
   if (!enabled_) return;
   if (cuda_) {
-    previous_ = at::autocast::is_enabled();
-    previous_type_ = at::autocast::get_autocast_gpu_dtype();
-    at::autocast::set_autocast_gpu_dtype(at::kBFloat16);
-    at::autocast::set_enabled(true);
+    previous_ = core::autocast_enabled(c10::DeviceType::CUDA);
+    previous_type_ = core::autocast_dtype(c10::DeviceType::CUDA);
+    core::set_autocast_dtype(c10::DeviceType::CUDA, at::kBFloat16);
+    core::set_autocast_enabled(c10::DeviceType::CUDA, true);
   } else {
-    previous_ = at::autocast::is_cpu_enabled();
-    previous_type_ = at::autocast::get_autocast_cpu_dtype();
-    at::autocast::set_autocast_cpu_dtype(at::kBFloat16);
-    at::autocast::set_cpu_enabled(true);
+    previous_ = core::autocast_enabled(c10::DeviceType::CPU);
+    previous_type_ = core::autocast_dtype(c10::DeviceType::CPU);
+    core::set_autocast_dtype(c10::DeviceType::CPU, at::kBFloat16);
+    core::set_autocast_enabled(c10::DeviceType::CPU, true);
   }
 }
 
 AutocastGuard::~AutocastGuard() {
   if (!enabled_) return;
   if (cuda_) {
-    at::autocast::set_enabled(previous_);
-    at::autocast::set_autocast_gpu_dtype(previous_type_);
+    core::set_autocast_enabled(c10::DeviceType::CUDA, previous_);
+    core::set_autocast_dtype(c10::DeviceType::CUDA, previous_type_);
   } else {
-    at::autocast::set_cpu_enabled(previous_);
-    at::autocast::set_autocast_cpu_dtype(previous_type_);
+    core::set_autocast_enabled(c10::DeviceType::CPU, previous_);
+    core::set_autocast_dtype(c10::DeviceType::CPU, previous_type_);
   }
   at::autocast::clear_cache();
 }

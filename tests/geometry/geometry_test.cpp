@@ -60,7 +60,7 @@ TEST(SE3, AxisAngleRoundTripsAndRotationsAreOrthonormal) {
   auto R = axis_angle_to_matrix(aa);
   auto RtR = torch::bmm(R.transpose(1, 2), R);
   EXPECT_TRUE(torch::allclose(RtR, torch::eye(3, torch::kFloat64).expand_as(RtR), 1e-10, 1e-10));
-  EXPECT_TRUE(torch::allclose(torch::linalg::det(R), torch::ones({64}, torch::kFloat64), 1e-10, 1e-10));
+  EXPECT_TRUE(torch::allclose(torch::linalg_det(R), torch::ones({64}, torch::kFloat64), 1e-10, 1e-10));
   auto back = matrix_to_axis_angle(R);
   EXPECT_TRUE(torch::allclose(axis_angle_to_matrix(back), R, 1e-7, 1e-7));
   EXPECT_TRUE(torch::allclose(back.index({Slice(2)}), aa.index({Slice(2)}), 1e-8, 1e-8));
@@ -95,7 +95,7 @@ TEST(SE3, InverseRelativeAndInvertedParameters) {
   auto src_from_tgt = relative_pose(world_from_src, world_from_tgt);
   auto X_tgt = torch::tensor({0.3, -0.4, 5.0, 1.0}, torch::kFloat64);
   auto X_world = torch::matmul(world_from_tgt, X_tgt);
-  auto X_src = torch::linalg::solve(world_from_src, X_world.unsqueeze(1), true).squeeze(1);
+  auto X_src = torch::linalg_solve(world_from_src, X_world.unsqueeze(1), true).squeeze(1);
   EXPECT_TRUE(torch::allclose(torch::matmul(src_from_tgt, X_tgt), X_src, 1e-12, 1e-12));
   auto Tt = translation_pose(torch::tensor({{1.0, 2.0, 3.0}}, torch::kFloat64));
   EXPECT_DOUBLE_EQ(Tt[0][1][3].item<double>(), 2.0);
@@ -127,7 +127,7 @@ TEST(Projection, BackprojectThenProjectIsIdentity) {
   const int64_t b = 2, h = 6, w = 10;
   auto K = batch_of(make_intrinsics(20, 22, 4.5, 2.5), b);
   auto depth = torch::rand({b, 1, h, w}) * 10 + 1;
-  auto points = backproject(depth, torch::linalg::inv(K));
+  auto points = backproject(depth, torch::linalg_inv(K));
   EXPECT_TRUE(torch::allclose(points.index({Slice(), Slice(2, 3)}).reshape({b, 1, h, w}), depth));
   auto proj = project(points, K, torch::eye(4).expand({b, 4, 4}), h, w);
   auto expected = pixel_grid(h, w).index({Slice(0, 2)}).t().reshape({1, h, w, 2}).expand({b, h, w, 2});
@@ -140,7 +140,7 @@ TEST(Projection, IdentityPoseWarpReturnsTheImageForAnyDepth) {
   auto K = batch_of(make_intrinsics(15, 15, 7.5, 5.5), b);
   auto image = torch::rand({b, 3, h, w});
   auto depth = torch::rand({b, 1, h, w}) * 50 + 0.5;
-  auto out = warp_to_target(image, depth, torch::linalg::inv(K), K, torch::eye(4).expand({b, 4, 4}));
+  auto out = warp_to_target(image, depth, torch::linalg_inv(K), K, torch::eye(4).expand({b, 4, 4}));
   EXPECT_TRUE(torch::allclose(out.image, image, 1e-4, 1e-4));
   EXPECT_TRUE(out.valid.all().item<bool>());
 }
@@ -154,7 +154,7 @@ TEST(Projection, FrontoParallelPlaneShiftsByDisparity) {
   auto src_from_tgt = translation_pose(torch::tensor({{tx, 0.0, 0.0}})).to(torch::kFloat32);
   // Source image: a horizontal ramp, so a shift is a known change in value.
   auto ramp = torch::arange(w, torch::kFloat32).view({1, 1, 1, w}).expand({1, 1, h, w}).contiguous();
-  auto out = warp_to_target(ramp, depth, torch::linalg::inv(K), K, src_from_tgt, "zeros");
+  auto out = warp_to_target(ramp, depth, torch::linalg_inv(K), K, src_from_tgt, "zeros");
   const double shift = fx * tx / Z;  // 2 px
   auto expected_pix = torch::arange(w, torch::kFloat32) + shift;
   EXPECT_TRUE(torch::allclose(out.pixels[0][3].select(-1, 0), expected_pix, 1e-4, 1e-4));
@@ -174,7 +174,7 @@ TEST(Projection, WarpWithRaysEqualsWarpToTargetInValueAndGradients) {
   const auto f64 = torch::kFloat64;
   auto K_tgt = batch_of(make_intrinsics(14, 15, 9.5, 5.5), b).to(f64);
   auto K_src = batch_of(make_intrinsics(21, 22.5, 14.5, 8.5), b).to(f64);
-  auto inv_K = torch::linalg::inv(K_tgt);
+  auto inv_K = torch::linalg_inv(K_tgt);
   torch::manual_seed(3);
   auto source = torch::rand({b, 3, hs, ws}, f64);
   auto axis_angle = (0.05 * torch::randn({b, 3}, f64)).requires_grad_();
@@ -219,7 +219,7 @@ TEST(Projection, FusedWarpGridEqualsTheCompositionInValueAndGradients) {
       auto depth = (2 + 20 * torch::rand({b, 1, h, w}, dtype)).requires_grad_();
       auto weights = torch::randn({b, h, w, 2}, dtype);
       auto run = [&](bool fused) {
-        auto rays = warp_rays(torch::linalg::inv(K), K, pose_from_axis_angle(axis_angle, translation), h, w, h, w);
+        auto rays = warp_rays(torch::linalg_inv(K), K, pose_from_axis_angle(axis_angle, translation), h, w, h, w);
         auto grid = fused ? warp_grid(depth, rays) : warp_grid_composite(depth, rays);
         std::vector<torch::Tensor> inputs = {depth};
         if (pose_grad) inputs.insert(inputs.end(), {axis_angle, translation});

@@ -151,7 +151,7 @@ struct PlaneScene {
 PlaneScene plane_scene(int64_t h, int64_t w, torch::Dtype dtype = torch::kFloat32) {
   PlaneScene s;
   s.K = geometry::make_intrinsics(0.58 * w, 0.58 * w, (w - 1) / 2.0, (h - 1) / 2.0).unsqueeze(0).to(dtype);
-  s.inv_K = torch::linalg::inv(s.K);
+  s.inv_K = torch::linalg_inv(s.K);
   auto ys = torch::arange(h, dtype).view({1, 1, h, 1}), xs = torch::arange(w, dtype).view({1, 1, 1, w});
   s.source = torch::cat({0.5 + 0.4 * torch::sin(xs * 0.37 + ys * 0.11), 0.5 + 0.4 * torch::cos(xs * 0.23 - ys * 0.29),
                          0.5 + 0.3 * torch::sin(xs * 0.13 + ys * 0.41)},

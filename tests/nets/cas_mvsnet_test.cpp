@@ -108,7 +108,7 @@ TEST(CascadeMvsWarp, MatchesDepthWarpForEachHypothesis) {
   auto pose = geometry::pose_from_axis_angle(row3(0.02, -0.03, 0.01), row3(0.3, -0.1, 0.05));
   auto hyp = torch::rand({1, 3, h, w}) * 4.0 + 2.0;
   auto warped = homography_warp(src, K_src, K_ref, pose, hyp);
-  auto inv_K_ref = torch::linalg::inv(K_ref.to(torch::kFloat64)).to(torch::kFloat32);
+  auto inv_K_ref = torch::linalg_inv(K_ref.to(torch::kFloat64)).to(torch::kFloat32);
   for (int64_t j = 0; j < 3; ++j) {
     auto depth = hyp.slice(1, j, j + 1).contiguous();
     auto expected = geometry::warp_to_target(src, depth, inv_K_ref, K_src, pose, "zeros").image;

@@ -9,6 +9,7 @@
 #include <filesystem>
 #include <sstream>
 
+#include "fusiondepth/core/autocast.h"
 #include "fusiondepth/core/runtime.h"
 #include "fusiondepth/core/signals.h"
 #include "fusiondepth/io/text.h"
@@ -51,15 +52,15 @@ TEST(Autocast, EnabledForBf16WarnsOnlyWithoutNativeBfloat16) {
   EXPECT_TRUE(autocast_enabled("train_x", "bf16", cpu));
   EXPECT_EQ(::testing::internal::GetCapturedStderr(),
             bf16_warning("train_x", "bf16", cpu, core::cpu_has_native_bf16()));
-  ASSERT_FALSE(at::autocast::is_cpu_enabled());
+  ASSERT_FALSE(core::autocast_enabled(c10::DeviceType::CPU));
   {
     AutocastGuard on(true, cpu);
-    EXPECT_TRUE(at::autocast::is_cpu_enabled());
+    EXPECT_TRUE(core::autocast_enabled(c10::DeviceType::CPU));
     EXPECT_EQ(torch::mm(torch::ones({2, 2}), torch::ones({2, 2})).scalar_type(), torch::kBFloat16);
     AutocastGuard off(false, cpu);
-    EXPECT_TRUE(at::autocast::is_cpu_enabled());
+    EXPECT_TRUE(core::autocast_enabled(c10::DeviceType::CPU));
   }
-  EXPECT_FALSE(at::autocast::is_cpu_enabled());
+  EXPECT_FALSE(core::autocast_enabled(c10::DeviceType::CPU));
 }
 
 // Every process of a data-parallel launch takes the GPU of its LOCAL_RANK ("auto"/"cuda"; modulo

@@ -44,7 +44,7 @@ TEST(Augment, FlipMirrorsImagesIntrinsicsAndPosesConsistently) {
   batch.frame_ids = {0, 1};
   batch.images = {torch::rand({1, 3, h, w}), torch::rand({1, 3, h, w})};
   batch.K = geometry::make_intrinsics(20, 20, 10.3, 7.6).unsqueeze(0);
-  batch.inv_K = torch::linalg::inv(batch.K);
+  batch.inv_K = torch::linalg_inv(batch.K);
   auto aa = torch::tensor({{0.02, -0.05, 0.01}}, torch::kFloat64);
   batch.poses = {torch::eye(4, torch::kFloat64).unsqueeze(0),
                  geometry::pose_from_axis_angle(aa, torch::tensor({{0.4, 0.1, 0.8}}, torch::kFloat64))};

@@ -40,6 +40,9 @@ class FusedAdam : public torch::optim::Adam {
 
  private:
   bool fusable() const;
+  // The key of p's entry in torch::optim's state map, as the base class computes it: the
+  // TensorImpl's address as a string in LibTorch 1.x, the address itself in 2.x.
+  static decltype(state_)::key_type state_key(const torch::Tensor& p);
   bool last_step_fused_ = false;
 };
 
