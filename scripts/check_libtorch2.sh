@@ -8,6 +8,8 @@
 #
 #   scripts/check_libtorch2.sh [--root DIR] [--no-tests] [--jobs N] [extra ctest arguments...]
 #
+# With CUDA headers and nccl.h under CUDA_HOME (default /usr/local/cuda) it also compiles the
+# ProcessGroupNCCL branch against the headers of Debian 13's CUDA LibTorch 2.6.
 # Needs root (debootstrap, chroot, mounts) and Debian's archive (deb.debian.org, or MIRROR=...).
 # Not part of CI: the chroot and a full build take 20-30 minutes on two cores.
 set -euo pipefail
@@ -23,7 +25,7 @@ while [ $# -gt 0 ]; do
     --root) root="$2"; shift 2 ;;
     --no-tests) tests=0; shift ;;
     --jobs) jobs="$2"; shift 2 ;;
-    -h|--help) sed -n '2,12p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,15p' "$0"; exit 0 ;;
     *) break ;;
   esac
 done
@@ -92,6 +94,32 @@ echo "check_libtorch2: LibTorch $version, $compiler"
 start=$(date +%s)
 in_root "cd /src/fusiondepth && { [ -f /build/build.ninja ] || cmake -S . -B /build -G Ninja -DCMAKE_BUILD_TYPE=Release; } && cmake --build /build -j $jobs"
 echo "check_libtorch2: build finished in $(( $(date +%s) - start )) s"
+
+# The ProcessGroupNCCL branch of src/train/distributed.cpp, which a CPU LibTorch never compiles:
+# syntax-checked against the headers of Debian 13's CUDA LibTorch 2.6 (libtorch-cuda-dev, contrib;
+# only its 2.4 MB .deb is unpacked) with a CUDA toolkit's headers and nccl.h from CUDA_HOME
+# (default /usr/local/cuda), where this machine has them. Compiled, not linked or run.
+cuda_home="${CUDA_HOME:-/usr/local/cuda}"
+if [ -f "$cuda_home/include/cuda_runtime_api.h" ] && [ -f "$cuda_home/include/nccl.h" ]; then
+  bind "$(readlink -f "$cuda_home")" "$root/opt/cuda"
+  if [ ! -d "$root/opt/libtorch-cuda-dev/usr/include" ]; then
+    echo "deb $mirror trixie contrib" > "$root/etc/apt/sources.list.d/contrib.list"
+    in_root "apt-get update -qq && mkdir -p /var/tmp/deb && cd /var/tmp/deb && apt-get download -qq libtorch-cuda-dev &&
+             dpkg-deb -x libtorch-cuda-dev_*.deb /opt/libtorch-cuda-dev"
+  fi
+  flags="-std=c++17 -DUSE_C10D_NCCL -DUSE_C10D_GLOO -DUSE_DISTRIBUTED -DUSE_CUDA -I/src/fusiondepth/include
+         -I/opt/libtorch-cuda-dev/usr/include -I/opt/libtorch-cuda-dev/usr/include/torch/csrc/api/include -I/opt/cuda/include"
+  in_root "g++ $(echo $flags) -fsyntax-only /src/fusiondepth/src/train/distributed.cpp"
+  # It must have been the NCCL branch that compiled, not the Gloo-only one.
+  in_root "g++ $(echo $flags) -E /src/fusiondepth/src/train/distributed.cpp | grep -q 'make_intrusive<c10d::ProcessGroupNCCL>'"
+  nccl=$(grep -m2 -E '#define NCCL_(MAJOR|MINOR)' "$cuda_home/include/nccl.h" | awk '{printf "%s%s", sep, $3; sep="."}')
+  cuda=$(grep -m1 '#define CUDART_VERSION' "$cuda_home/include/cuda_runtime_api.h" | awk '{print $3}')
+  echo "check_libtorch2: the ProcessGroupNCCL branch compiles against CUDA LibTorch 2.6's headers," \
+       "CUDART_VERSION $cuda and NCCL $nccl (not linked or run)"
+else
+  echo "check_libtorch2: no CUDA headers and nccl.h under $cuda_home: the NCCL branch is not checked"
+fi
+
 [ $tests -eq 1 ] || exit 0
 # Debian 13's LibTorch 2.6 runs against oneDNN 3.7 (upstream 2.6 pins 3.5), and on an AVX-512 Zen 5
 # its JIT float32 convolutions (AVX and up) gave wrong values for some small shapes, e.g. 33 input

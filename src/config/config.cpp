@@ -269,7 +269,7 @@ class Reader {
  public:
   Reader(const YAML::Node& root, std::string source) : source_(std::move(source)) {
     FD_CHECK_ARG(root.IsMap() || root.IsNull(), source_, ": the config must be a mapping of sections");
-    stack_.push_back({root, ""});
+    stack_.push_back({root, "", {}});
   }
 
   template <typename T>
@@ -293,7 +293,7 @@ class Reader {
     } else {
       child = YAML::Node(YAML::NodeType::Null);
     }
-    stack_.push_back({child, key + "."});
+    stack_.push_back({child, key + ".", {}});
     body();
     check_unknown(stack_.back());
     stack_.pop_back();
