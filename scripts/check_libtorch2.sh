@@ -13,8 +13,7 @@
 # Needs root (debootstrap, chroot, mounts) and Debian's archive (deb.debian.org, or MIRROR=...).
 # Not part of CI: the chroot and a full build take 20-30 minutes on two cores.
 set -euo pipefail
-cd "$(dirname "$0")/.."
-repo="$(pwd)"
+repo="$(cd "$(dirname "$0")/.." && pwd)"
 
 root=/var/tmp/fusiondepth-trixie
 tests=1
@@ -22,13 +21,17 @@ jobs="${FD_JOBS:-2}"
 mirror="${MIRROR:-http://deb.debian.org/debian}"
 while [ $# -gt 0 ]; do
   case "$1" in
-    --root) root="$2"; shift 2 ;;
+    --root) root="$(realpath -m "$2")"; shift 2 ;;
     --no-tests) tests=0; shift ;;
     --jobs) jobs="$2"; shift 2 ;;
-    -h|--help) sed -n '2,15p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,14p' "$0"; exit 0 ;;
     *) break ;;
   esac
 done
+cd "$repo"
+case "$root/" in
+  "$repo"/*) echo "check_libtorch2: --root $root is inside the checkout; choose a directory outside it" >&2; exit 1 ;;
+esac
 
 if [ "$(id -u)" -ne 0 ]; then
   echo "check_libtorch2: needs root (debootstrap, chroot and bind mounts); run it with sudo" >&2
@@ -49,10 +52,15 @@ PACKAGES=(
   python3-torch openmpi-bin
 )
 
-if [ ! -f "$root/etc/debian_version" ]; then
+# One run per chroot at a time (the mounts are shared).
+mkdir -p "$root"
+exec 9> "$root/.fd-lock"
+flock -n 9 || { echo "check_libtorch2: another run uses $root" >&2; exit 1; }
+# Marked done only once debootstrap succeeded (it writes etc/debian_version early on).
+if [ ! -f "$root/.fd-bootstrap-done" ]; then
   echo "check_libtorch2: debootstrap trixie into $root"
-  mkdir -p "$root"
   debootstrap --variant=minbase --include=ca-certificates trixie "$root" "$mirror"
+  touch "$root/.fd-bootstrap-done"
 fi
 
 mounted=()
@@ -61,12 +69,14 @@ cleanup() {
   for ((i = ${#mounted[@]} - 1; i >= 0; i--)); do umount "${mounted[$i]}" 2>/dev/null || umount -l "${mounted[$i]}" || true; done
 }
 trap cleanup EXIT
-bind() {  # bind SOURCE TARGET: mount unless already mounted
+bind() {  # bind SOURCE TARGET: mount, or keep a mount left there that shows the same directory
   mkdir -p "$2"
-  if ! mountpoint -q "$2"; then
-    mount --bind "$1" "$2"
-    mounted+=("$2")
+  if mountpoint -q "$2"; then
+    [ "$(stat -c %d:%i "$1")" = "$(stat -c %d:%i "$2")" ] && return 0
+    umount "$2"
   fi
+  mount --bind "$1" "$2"
+  mounted+=("$2")
 }
 if ! mountpoint -q "$root/proc"; then
   mount -t proc proc "$root/proc"
@@ -75,6 +85,11 @@ fi
 bind /dev "$root/dev"
 bind /dev/pts "$root/dev/pts"
 bind /sys "$root/sys"
+mkdir -p "$root/dev/shm"
+if ! mountpoint -q "$root/dev/shm"; then
+  mount -t tmpfs shm "$root/dev/shm"
+  mounted+=("$root/dev/shm")
+fi
 bind "$repo" "$root/src/fusiondepth"
 cp /etc/resolv.conf "$root/etc/resolv.conf"
 
@@ -86,7 +101,6 @@ if [ -n "$missing" ]; then
   echo "check_libtorch2: installing in the chroot:" $missing
   in_root "apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $(echo $missing)"
 fi
-in_root "git config --global --add safe.directory /src/fusiondepth 2>/dev/null || true"
 
 version=$(in_root "dpkg-query -W -f='\${Version}' libtorch-dev")
 compiler=$(in_root "g++ --version | head -1")
@@ -135,11 +149,17 @@ with torch.backends.mkldnn.flags(enabled=False):
 print((y - r).abs().max().item())'
 err=$(in_root "python3 -c '$probe'")
 isa=""
-if ! awk -v e="$err" 'BEGIN { exit !(e < 1e-3) }'; then
+if ! [[ $err =~ ^[0-9.e+-]+$ ]]; then
+  echo "check_libtorch2: the oneDNN probe printed no number ('$err')" >&2
+  exit 1
+fi
+if ! awk -v e="$err" 'BEGIN { exit !(e + 0 < 1e-3) }'; then
   echo "check_libtorch2: this LibTorch's oneDNN convolutions are wrong here (error $err against ATen's on a" \
        "[3,33,5,18] input); the tests run with ONEDNN_MAX_CPU_ISA=SSE41"
   isa="ONEDNN_MAX_CPU_ISA=SSE41"
 fi
 start=$(date +%s)
-in_root "$isa ctest --test-dir /build --output-on-failure -j $jobs --timeout 1200 $*"
+extra=""
+[ $# -eq 0 ] || extra=$(printf '%q ' "$@")
+in_root "$isa ctest --test-dir /build --output-on-failure -j $jobs --timeout 1200 $extra"
 echo "check_libtorch2: ctest against LibTorch $version finished in $(( $(date +%s) - start )) s"

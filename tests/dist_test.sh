@@ -102,13 +102,17 @@ losses() { cut -d, -f1-5 "$1"; }
 for launch in torchrun mpirun; do
   FUSIONDEPTH_BIN="$bin" bash "$src/scripts/ddp_example.sh" --quick --launch $launch --out "$work/ddp_$launch" \
     > "$work/ddp_$launch.log" 2>&1
+  rc=$?
   # Debian 13's torch 2.6 was built without libuv, which its torchrun's own rendezvous store asks
-  # for: that torchrun starts no process at all (scripts/check_libtorch2.sh meets it).
-  if [ $launch = torchrun ] && grep -q "use_libuv was requested but PyTorch was build without libuv" "$work/ddp_$launch.log"; then
+  # for: that torchrun fails in its agent before it starts any rank (scripts/check_libtorch2.sh
+  # meets it). Skipped only then: a failure, no rank ever joined, and torchrun's traceback.
+  if [ $launch = torchrun ] && [ $rc -ne 0 ] && ! grep -q "distributed: rank" "$work/ddp_$launch.log" &&
+     grep -q "elastic/rendezvous" "$work/ddp_$launch.log" &&
+     grep -q "use_libuv was requested but PyTorch was build without libuv" "$work/ddp_$launch.log"; then
     echo "skipped: torchrun: this torch's torchrun cannot start its rendezvous (built without libuv)"
     continue
   fi
-  check "$launch: two-rank train_mono exits 0" test $? -eq 0 || tail -5 "$work/ddp_$launch.log"
+  check "$launch: two-rank train_mono exits 0" test $rc -eq 0 || tail -5 "$work/ddp_$launch.log"
   check "$launch: rank 0 of 2 and rank 1 of 2 ran" grep -q "rank 1 of 2" "$work/ddp_$launch.log"
   check "$launch: the losses of the hand launch, exactly" \
     test "$(losses "$work/ddp_$launch/run/log.csv")" = "$(losses "$work/ddp/run/log.csv")"

@@ -134,8 +134,8 @@ std::string select_backend(const std::string& spec, const torch::Device& device,
 }
 
 // LibTorch 1.x's ProcessGroupGloo and ProcessGroupNCCL derive from ProcessGroup; from 2.0 on
-// they are Backends (ProcessGroup dispatches to them). (Written to 2.x's headers as documented;
-// compiled here against 1.13 only.)
+// they are Backends (ProcessGroup dispatches to them). Built and tested against 1.13 and 2.6
+// (scripts/check_libtorch2.sh).
 #if TORCH_VERSION_MAJOR >= 2
 using CommGroup = c10d::Backend;
 #else
