@@ -5,6 +5,8 @@
 #include <filesystem>
 #include <fstream>
 
+#include "fusiondepth/data/synthetic.h"
+
 namespace fd::testing {
 
 std::string temp_dir(const std::string& suffix) {
@@ -24,6 +26,18 @@ void write_text(const std::string& path, const std::string& content) {
   if (p.has_parent_path()) std::filesystem::create_directories(p.parent_path());
   std::ofstream out(path, std::ios::binary);
   out << content;
+}
+
+std::string tiny_driving_dataset(const std::string& dir, int frames, int seed) {
+  data::SyntheticOptions so;
+  so.sequences = {"00", "09"};
+  so.frames = frames;
+  so.height = 64;
+  so.width = 192;
+  so.seed = static_cast<uint64_t>(seed);
+  so.velodyne = false;
+  data::make_synthetic(dir, so);
+  return dir;
 }
 
 }  // namespace fd::testing

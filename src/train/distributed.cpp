@@ -43,15 +43,15 @@ int env_int(const char* name, int fallback, bool* present = nullptr) {
 
 bool is_backend_spec(const std::string& spec) { return spec == "auto" || spec == "gloo" || spec == "nccl"; }
 
-// TCPStoreOptions::useLibUV, where LibTorch has it (2.2 on; true by default from 2.4): sets it
-// and says true; without the option, false.
+// Turns TCPStoreOptions::useLibUV off where LibTorch has it (2.2 on; true by default from 2.4)
+// and says true; without the option (1.x), false.
 template <typename Options>
-auto set_use_libuv(Options& o, bool on, int) -> decltype(o.useLibUV = on, bool()) {
-  o.useLibUV = on;
+auto disable_libuv(Options& o, int) -> decltype(o.useLibUV = false, bool()) {
+  o.useLibUV = false;
   return true;
 }
 template <typename Options>
-bool set_use_libuv(Options&, bool, long) {
+bool disable_libuv(Options&, long) {
   return false;
 }
 
@@ -60,11 +60,11 @@ bool set_use_libuv(Options&, bool, long) {
 // which such a build falls back to by itself. Clients speak the same protocol either way.
 c10::intrusive_ptr<c10d::Store> make_store(const std::string& addr, c10d::TCPStoreOptions so) {
   const char* uv = std::getenv("USE_LIBUV");
-  if (uv != nullptr && std::string(uv) == "0") set_use_libuv(so, false, 0);
+  if (uv != nullptr && std::string(uv) == "0") disable_libuv(so, 0);
   try {
     return c10::make_intrusive<c10d::TCPStore>(addr, so);
   } catch (const std::exception& e) {
-    if (std::string(e.what()).find("libuv") == std::string::npos || !set_use_libuv(so, false, 0)) throw;
+    if (std::string(e.what()).find("libuv") == std::string::npos || !disable_libuv(so, 0)) throw;
   }
   return c10::make_intrusive<c10d::TCPStore>(addr, so);
 }

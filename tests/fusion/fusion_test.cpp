@@ -7,7 +7,6 @@
 #include <fstream>
 #include <random>
 
-#include "fusiondepth/data/synthetic.h"
 #include "fusiondepth/eval/fusion_eval.h"
 #include "fusiondepth/fusion/consistency.h"
 #include "fusiondepth/fusion/depth_filter.h"
@@ -23,6 +22,7 @@ namespace {
 
 using fd::testing::error_of;
 using fd::testing::temp_dir;
+using fd::testing::tiny_driving_dataset;
 
 // The update exactly as REFERENCE.md writes it, one pixel, in double precision.
 struct Scalar {
@@ -458,14 +458,7 @@ TEST(Fusion, DepthRatioGateKeepsThePriorWhereTheObservationIsFarOff) {
 // Stage 1 (a few steps each) -> train_fusion -> evaluate --mode fused, on a tiny synthetic set.
 TEST(TrainFusion, TinyRunTrainsResumesAndEvaluates) {
   const auto dir = temp_dir();
-  data::SyntheticOptions so;
-  so.sequences = {"00", "09"};
-  so.frames = 9;
-  so.height = 64;
-  so.width = 192;
-  so.seed = 6;
-  so.velodyne = false;
-  data::make_synthetic(dir + "/data", so);
+  tiny_driving_dataset(dir + "/data", 9, 6);
   data::DatasetOptions d;
   d.root = dir + "/data";
   d.height = 64;

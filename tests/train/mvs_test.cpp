@@ -18,6 +18,7 @@ namespace {
 
 using fd::testing::error_of;
 using fd::testing::temp_dir;
+using fd::testing::tiny_driving_dataset;
 
 TEST(MvsLoss, NllIsMinimalWhenTheUncertaintyMatchesTheError) {
   // pho / U + log U with U = exp(s/2) is minimal at U = pho, i.e. s = 2 log pho.
@@ -99,14 +100,7 @@ TEST(DtuDataset, ReadsTheSyntheticIndoorLayoutConsistently) {
 // A synthetic set (train sequence 00, test 09; 6 frames of 64x192) in dir/data and the options of
 // a tiny self-supervised run on it into dir/run.
 MvsTrainerOptions tiny_run_options(const std::string& dir) {
-  data::SyntheticOptions so;
-  so.sequences = {"00", "09"};
-  so.frames = 6;
-  so.height = 64;
-  so.width = 192;
-  so.seed = 4;
-  so.velodyne = false;
-  data::make_synthetic(dir + "/data", so);
+  tiny_driving_dataset(dir + "/data", 6, 4);
   MvsTrainerOptions o;
   o.data.root = dir + "/data";
   o.data.height = 64;

@@ -4,23 +4,13 @@
 
 #include <string>
 
-#include "fusiondepth/data/synthetic.h"
 #include "fusiondepth/train/mono_trainer.h"
+#include "test_utils.h"
 
 namespace fd::testing {
 
-// Sequences 00 and 09, 8 frames each, 64x192 (divisible by the network's stride 32), in `dir`.
-inline std::string tiny_dataset(const std::string& dir) {
-  data::SyntheticOptions so;
-  so.sequences = {"00", "09"};
-  so.frames = 8;
-  so.height = 64;
-  so.width = 192;
-  so.seed = 2;
-  so.velodyne = false;
-  data::make_synthetic(dir, so);
-  return dir;
-}
+// Sequences 00 and 09, 8 frames each, 64x192, scene seed 2, in `dir`.
+inline std::string tiny_dataset(const std::string& dir) { return tiny_driving_dataset(dir, 8, 2); }
 
 // train_mono on tiny_dataset's 00 (test 09), GT poses, batch 2, on the CPU, a checkpoint every
 // 2 steps into `out`.
