@@ -26,6 +26,10 @@ Runner add_make_synthetic(CLI::App& app) {
   app.add_option("--format", options->format, "Layout: kitti | dtu")->capture_default_str();
   app.add_option("--threads", options->threads, "Render threads (0 = all)")->capture_default_str();
   app.add_flag("--no-velodyne", *no_velodyne, "Do not write velodyne scans");
+  app.add_option("--low-texture-grain", options->low_texture_grain,
+                 "driving: amplitude of a fine albedo grain on the plain walls and trucks, in [0, 1] (0 = nearly "
+                 "uniform, as always)")
+      ->capture_default_str();
   auto video = std::make_shared<double>(0.0);
   app.add_option("--video-fps", *video,
                  "kitti: also encode each sequence's image_2/ as sequences/SS/image_2.avi (Motion-JPEG) at this "

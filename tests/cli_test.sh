@@ -40,6 +40,8 @@ expect_error "unknown subcommand" "moonwalk" moonwalk
 expect_error "evaluate --set without --config" "evaluate --set needs --config" evaluate --pred-dir "$gt" --gt-dir "$gt" \
   --set train.threads=1
 expect_error "bad sequence id" "sequence" make_synthetic --out "$work/x" --sequences 7
+expect_error "low-texture grain out of range" "low_texture_grain = 1.5: must be in \[0, 1\]" make_synthetic --out "$work/x" \
+  --low-texture-grain 1.5
 mkdir -p "$work/bad"
 printf 'garbage' > "$work/bad/000000.png"
 expect_error "corrupt GT png" "$work/bad/000000.png" evaluate --pred-dir "$gt" --gt-dir "$work/bad"

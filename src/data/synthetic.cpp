@@ -317,6 +317,10 @@ void SyntheticOptions::Check() const {
                ": must be in [32, 8192]");
   FD_CHECK_ARG(threads >= 0 && threads <= 4096, "synthetic option threads = ", threads,
                ": must be in [0, 4096] (0 = all hardware threads)");
+  FD_CHECK_ARG(low_texture_grain >= 0.f && low_texture_grain <= 1.f, "synthetic option low_texture_grain = ",
+               low_texture_grain, ": must be in [0, 1]");
+  FD_CHECK_ARG(low_texture_grain == 0.f || preset == "driving", "synthetic option low_texture_grain = ",
+               low_texture_grain, " needs preset 'driving' (preset = '", preset, "')");
 }
 
 void make_synthetic(const std::string& out_dir, const SyntheticOptions& options) {
@@ -335,6 +339,7 @@ void make_synthetic(const std::string& out_dir, const SyntheticOptions& options)
     config.frames = options.frames;
     config.height = options.height;
     config.width = options.width;
+    config.low_texture_grain = options.low_texture_grain;
     scenes.emplace_back(config);
   }
 

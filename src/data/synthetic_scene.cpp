@@ -309,10 +309,10 @@ inline Rgb grey(float v) { return {v, v, v}; }
 
 enum class Style : uint8_t {
   kFacade,     // walls with windows; p = {floor height, window spacing, window w, window h}
-  kPlainWall,  // nearly uniform wall
+  kPlainWall,  // nearly uniform wall; p[0] = fine grain amplitude (SceneConfig::low_texture_grain)
   kCarBody,    // p = {moving (1) or parked (0)}
   kCarCabin,
-  kTruck,
+  kTruck,      // uniform colour; p[0] as kPlainWall
   kPole,
   kChecker,  // indoor; p[0] = cell size (m)
   kStripes,  // indoor; p[0] = stripe width (m)
@@ -670,6 +670,12 @@ Rgb car_cabin_albedo(const Box& box, int face, const float p[3], float u, float 
   return mix(paint, pane, glass);
 }
 
+// The optional fine grain of the plain walls and trucks (SceneConfig::low_texture_grain, kept in
+// their Appearance's p[0]): 0 when off, so that the default scene is unchanged.
+inline float grain(const Appearance& app, float u, float v, float fp) {
+  return app.p[0] > 0.f ? app.p[0] * fbm2(u, v, 0.3, 3, fp, app.seed ^ 0x6a1u) : 0.f;
+}
+
 Rgb box_albedo(const Box& box, int face, const float p[3], float fp) {
   float u, v;
   face_coords(box, face, p, &u, &v);
@@ -678,9 +684,9 @@ Rgb box_albedo(const Box& box, int face, const float p[3], float fp) {
     case Style::kFacade:
       return facade_albedo(box, face, u, v, fp);
     case Style::kPlainWall:
-      return (1.f + 0.04f * fbm2(u, v, 6.0, 2, fp, app.seed)) * app.a;
+      return (1.f + 0.04f * fbm2(u, v, 6.0, 2, fp, app.seed) + grain(app, u, v, fp)) * app.a;
     case Style::kTruck: {
-      const Rgb c = (1.f + 0.03f * fbm2(u, v, 4.0, 2, fp, app.seed)) * app.a;
+      const Rgb c = (1.f + 0.03f * fbm2(u, v, 4.0, 2, fp, app.seed) + grain(app, u, v, fp)) * app.a;
       if (face / 2 == 1) return c;
       return mix(c, grey(0.12f), box_coverage(v, -1.f, 0.3f, fp));
     }
@@ -1219,6 +1225,7 @@ void build_driving(Model& m, Rng& rng) {
         app.style = Style::kPlainWall;
         app.label = SyntheticLabel::kPlainWall;
         app.a = random_colour(rng, 0.55f, 0.8f, 0.08f);
+        app.p[0] = m.config.low_texture_grain;
         app.reflectance = 0.35f;
       } else {
         app.style = Style::kFacade;
@@ -1249,6 +1256,7 @@ void build_driving(Model& m, Rng& rng) {
         app.label = SyntheticLabel::kTruck;
         app.a = random_colour(rng, 0.45f, 0.85f, 0.12f);
         app.seed = rng.next_u32();
+        app.p[0] = m.config.low_texture_grain;
         app.reflectance = 0.5f;
         const double zc = z + 0.5 * length;
         const Rigid pose = m.street_pose(zc, side * kParkedTruck, road_y - kBottom - 0.5 * height);
@@ -1458,6 +1466,10 @@ void SceneConfig::Check() const {
                ": must be in [32, 8192]");
   FD_CHECK_ARG(width >= 32 && width <= 8192, "SceneConfig.width = ", width,
                ": must be in [32, 8192]");
+  FD_CHECK_ARG(low_texture_grain >= 0.f && low_texture_grain <= 1.f, "SceneConfig.low_texture_grain = ",
+               low_texture_grain, ": must be in [0, 1]");
+  FD_CHECK_ARG(low_texture_grain == 0.f || preset == "driving", "SceneConfig.low_texture_grain = ",
+               low_texture_grain, " needs preset 'driving' (preset = '", preset, "')");
 }
 
 SyntheticScene::SyntheticScene(const SceneConfig& config) {

@@ -256,6 +256,65 @@ TEST(SyntheticScene, DepthAndPosesWarpStaticSurfaces) {
   EXPECT_LT(self.static_error, 1e-4);
 }
 
+// The optional grain (SceneConfig::low_texture_grain) textures the plain walls and trucks and
+// nothing else: the same geometry, labels, poses and velodyne scans, the same colours away from
+// those surfaces, and on them a change that varies from pixel to pixel around a zero mean.
+TEST(SyntheticScene, LowTextureGrainTexturesOnlyPlainWallsAndTrucks) {
+  SceneConfig grained_config = driving_config(0, 96, 320);
+  grained_config.low_texture_grain = 0.4f;
+  const SyntheticScene plain(driving_config(0, 96, 320)), grained(grained_config);
+  auto low = [](uint8_t l) {
+    return l == static_cast<uint8_t>(Label::kPlainWall) || l == static_cast<uint8_t>(Label::kTruck);
+  };
+  // Over the pixels whose 3x3 window is all plain wall or truck, with d = grained - plain: the
+  // mean |d(u+1) - d(u)| (the grain itself; edges and shading cancel in d), the mean d and the
+  // mean plain colour.
+  double grain_variation = 0, mean_change = 0, mean_colour = 0;
+  long interior = 0, far_away = 0, changed_far_away = 0;
+  for (int t = 0; t < 40; t += 13) {
+    const SyntheticFrame a = plain.render(t), b = grained.render(t);
+    ASSERT_EQ(a.depth, b.depth) << "frame " << t;
+    ASSERT_EQ(a.label, b.label) << "frame " << t;
+    EXPECT_EQ(plain.world_from_cam2(t), grained.world_from_cam2(t));
+    const auto va = plain.velodyne(t), vb = grained.velodyne(t);
+    ASSERT_EQ(va.size(), vb.size());
+    EXPECT_EQ(0, std::memcmp(va.data(), vb.data(), va.size() * sizeof(VelodynePoint)));
+    const int H = a.height, W = a.width;
+    for (int v = 1; v + 1 < H; ++v) {
+      for (int u = 1; u + 1 < W; ++u) {
+        int low_near = 0;  // plain-wall or truck labels in the 3x3 window (supersampling reach)
+        for (int dv = -1; dv <= 1; ++dv) {
+          for (int du = -1; du <= 1; ++du) low_near += low(a.label[(v + dv) * W + u + du]);
+        }
+        const size_t i = static_cast<size_t>(v * W + u) * 3;
+        if (low_near == 0) {
+          bool same = true;
+          for (int c = 0; c < 3; ++c) same = same && a.rgb[i + c] == b.rgb[i + c];
+          changed_far_away += !same;
+          ++far_away;
+        } else if (low_near == 9) {
+          for (int c = 0; c < 3; ++c) {
+            const double d = b.rgb[i + c] - a.rgb[i + c], d_next = b.rgb[i + 3 + c] - a.rgb[i + 3 + c];
+            grain_variation += std::fabs(d_next - d);
+            mean_change += d;
+            mean_colour += a.rgb[i + c];
+          }
+          ++interior;
+        }
+      }
+    }
+  }
+  ASSERT_GT(interior, 2000) << "too few plain-wall and truck pixels to compare";
+  ASSERT_GT(far_away, 20000);
+  // Away from those labels only a sub-pixel sliver of wall or truck, which one of a pixel's four
+  // sub-samples hits but no pixel centre nearby, can change a colour: a handful of pixels, where
+  // grain on another surface would change thousands.
+  EXPECT_LE(changed_far_away, far_away / 2000) << "of " << far_away << " pixels away from walls and trucks";
+  grain_variation /= 3.0 * interior;
+  EXPECT_GT(grain_variation, 2e-3) << "the grain barely changes from pixel to pixel";
+  EXPECT_LT(std::fabs(mean_change) / mean_colour, 0.03) << "the grain shifts the mean colour";
+}
+
 // ---- 3. velodyne agrees with the dense depth ------------------------------------------------
 
 TEST(SyntheticScene, VelodyneAgreesWithDenseDepth) {
@@ -503,6 +562,10 @@ TEST(SyntheticOptions, RejectsBadValues) {
   check([](SyntheticOptions& o) { o.height = 31; }, "height");
   check([](SyntheticOptions& o) { o.width = 16; }, "width");
   check([](SyntheticOptions& o) { o.threads = -1; }, "threads");
+  check([](SyntheticOptions& o) { o.low_texture_grain = -0.1f; }, "low_texture_grain");
+  check([](SyntheticOptions& o) { o.low_texture_grain = 1.5f; }, "low_texture_grain");
+  check([](SyntheticOptions& o) { o.low_texture_grain = std::nanf(""); }, "low_texture_grain");
+  check([](SyntheticOptions& o) { o.preset = "indoor"; o.low_texture_grain = 0.2f; }, "low_texture_grain");
   SyntheticOptions dtu;
   dtu.preset = "indoor";
   dtu.format = "dtu";
@@ -514,6 +577,15 @@ TEST(SyntheticOptions, RejectsBadValues) {
   config = SceneConfig();
   config.preset = "";
   expect_invalid([&] { SyntheticScene scene(config); }, "preset");
+  for (const float bad : {2.f, -0.1f, std::nanf("")}) {
+    config = SceneConfig();
+    config.low_texture_grain = bad;
+    expect_invalid([&] { SyntheticScene scene(config); }, "low_texture_grain");
+  }
+  config = SceneConfig();
+  config.preset = "indoor";
+  config.low_texture_grain = 0.2f;
+  expect_invalid([&] { SyntheticScene scene(config); }, "low_texture_grain");
   const SyntheticScene scene(driving_config(0, 32, 32, 3));
   expect_invalid([&] { scene.render(3); }, "frame");
   expect_invalid([&] { scene.world_from_cam0(-1); }, "frame");

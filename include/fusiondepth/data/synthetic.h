@@ -102,6 +102,11 @@ struct SceneConfig {
   // Rendered image size in pixels, each in [32, 8192].
   int height = 192;
   int width = 640;
+  // Driving only: amplitude of a fine albedo grain (value noise at 0.3, 0.12 and 0.048 m, faded
+  // with distance like every texture) on the plain walls and trucks, in [0, 1]; 0 (default) = the
+  // nearly uniform surfaces of the scene as it always was, byte for byte. The geometry and every
+  // other surface are the same for any value.
+  float low_texture_grain = 0.f;
 
   // Throws std::invalid_argument naming the field, the value and the rule.
   void Check() const;
@@ -153,6 +158,8 @@ struct SyntheticOptions {
   int threads = 0;
   // Write velodyne scans (format "kitti" only; ignored for "dtu").
   bool velodyne = true;
+  // SceneConfig::low_texture_grain (driving), in [0, 1].
+  float low_texture_grain = 0.f;
 
   // Throws std::invalid_argument naming the field, the value and the rule.
   void Check() const;
