@@ -1,7 +1,10 @@
 #!/usr/bin/env bash
 # The main job: set up, render the synthetic driving dataset (train and test sequences), train
 # every stage this build has, evaluate, and print the table. Results: runs/demo/report.json.
-#   scripts/demo.sh [--quick]        (--quick: the same at tiny scale, a few minutes)
+#   scripts/demo.sh [--quick] [--grain A]
+#     --quick: the same at tiny scale, a few minutes
+#     --grain A: render the plain walls and trucks with make_synthetic --low-texture-grain A, into
+#                data/..._grainA and runs/demo..._grainA (default 0: the scene of every README figure)
 #
 # Stages: data; stage 1: monocular (train_mono), multi-view (train_mvs, self-supervised on the
 # driving sequences, and supervised on synthetic indoor scenes in the DTU layout = the paper's
@@ -10,8 +13,19 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-quick=0
-[ "${1:-}" = "--quick" ] && quick=1
+quick=0; grain=0
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --quick) quick=1; shift ;;
+    --grain)
+      [ $# -ge 2 ] || { echo "demo.sh: --grain needs a value in [0, 1]" >&2; exit 2; }
+      grain="$2"; shift 2 ;;
+    *) echo "demo.sh: unknown argument '$1' (usage: scripts/demo.sh [--quick] [--grain A])" >&2; exit 2 ;;
+  esac
+done
+if ! [[ "$grain" =~ ^(0|1|0?\.[0-9]+|1\.0*)$ ]]; then
+  echo "demo.sh: --grain '$grain' is not a number in [0, 1]" >&2; exit 2
+fi
 
 scripts/setup.sh
 bin=build/fusiondepth
@@ -23,12 +37,17 @@ else
   data=data/synthetic; indoor=data/indoor_dtu; frames=200; out=runs/demo
   mono_steps=1500; mvs_steps=1200; pd_steps=200; fusion_steps=300; extra=(); fused_eval=(); infer_stride=4
 fi
+grain_args=()
+if [ "$grain" != 0 ]; then
+  data="${data}_grain$grain"; out="${out}_grain$grain"; grain_args=(--low-texture-grain "$grain")
+fi
 mkdir -p "$out"
 
 if [ ! -f "$data/poses/09.txt" ]; then
   echo "== rendering the synthetic driving dataset into $data ($frames frames per sequence, 640x192)"
   rm -rf "$data"
-  "$bin" make_synthetic --out "$data" --sequences 00,01,02,09 --frames "$frames" --height 192 --width 640 --seed 0
+  "$bin" make_synthetic --out "$data" --sequences 00,01,02,09 --frames "$frames" --height 192 --width 640 --seed 0 \
+    "${grain_args[@]}"
 fi
 if [ ! -f "$indoor/Cameras/pair.txt" ]; then
   echo "== rendering the synthetic indoor scenes (DTU layout) into $indoor"
@@ -88,10 +107,10 @@ echo "== streaming fused inference on test sequence 09 (every ${infer_stride}th 
   --preview-video "$out/infer_09/previews.avi" --fps 5 > "$out/infer_09.txt"
 cat "$out/infer_09.txt"
 
-printf '{"mono": %s, "mvs": %s, "fused": %s, "mono_after_fusion": %s, "fused_pd": %s, "mvs_pd": %s, "constant_baseline": %s, "dense_gt_vs_velodyne": %s}\n' \
+printf '{"mono": %s, "mvs": %s, "fused": %s, "mono_after_fusion": %s, "fused_pd": %s, "mvs_pd": %s, "constant_baseline": %s, "dense_gt_vs_velodyne": %s, "low_texture_grain": %s}\n' \
   "$(cat "$out/mono.json")" "$(cat "$out/mvs.json")" "$(cat "$out/fused.json")" "$(cat "$out/mono_after_fusion.json")" \
   "$(cat "$out/fused_pd.json")" "$(cat "$out/mvs_pd.json")" "$(cat "$out/constant.json")" \
-  "$(cat "$out/velodyne_gt.json")" > "$out/report.json"
+  "$(cat "$out/velodyne_gt.json")" "$(awk -v g="$grain" 'BEGIN { print g + 0 }')" > "$out/report.json"
 
 echo
 head -n 1 "$out/mono.txt"
