@@ -51,6 +51,7 @@ set(FD_SOURCES
   src/io/colormap.cpp
   src/io/ply.cpp
   src/io/point_render.cpp
+  src/io/state_dict.cpp
   src/io/text.cpp
   src/io/video.cpp
   src/data/sample.cpp

@@ -20,6 +20,7 @@ add_executable(fd_fuzz
   ${FD_ROOT}/src/io/text.cpp
   ${FD_ROOT}/src/io/npy.cpp
   ${FD_ROOT}/src/io/pfm.cpp
+  ${FD_ROOT}/src/io/state_dict.cpp
   ${FD_ROOT}/src/io/image.cpp
   ${FD_ROOT}/src/data/kitti_odometry.cpp
   ${FD_ROOT}/src/data/dtu.cpp

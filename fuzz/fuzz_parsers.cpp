@@ -1,6 +1,7 @@
 // libFuzzer target for the parsers of everything a user hands us: KITTI calib.txt, poses and
-// times.txt, PFM, NPY, PNG headers, DTU cameras and pair files, and YAML configs. The target is
-// chosen by FD_FUZZ_TARGET (calib, poses, times, pfm, npy, png, dtu_cam, dtu_pair, config).
+// times.txt, PFM, NPY, PNG headers, DTU cameras and pair files, PyTorch state_dict files (the
+// ImageNet weights users download), and YAML configs. The target is chosen by FD_FUZZ_TARGET
+// (calib, poses, times, pfm, npy, png, dtu_cam, dtu_pair, state_dict, config).
 //
 // The contract checked: malformed input throws fd::core::FileError (or std::invalid_argument for a
 // config) with a message; anything else (a crash, a sanitizer report, another exception type, a
@@ -28,6 +29,7 @@
 #include "fusiondepth/io/image.h"
 #include "fusiondepth/io/npy.h"
 #include "fusiondepth/io/pfm.h"
+#include "fusiondepth/io/state_dict.h"
 
 namespace {
 
@@ -99,9 +101,11 @@ void run_file_parser() {
     fd::data::read_dtu_camera(g_file);
   } else if (g_target == "dtu_pair") {
     fd::data::read_dtu_pairs(g_file);
+  } else if (g_target == "state_dict") {
+    fd::io::read_state_dict(g_file);
   } else {
     std::fprintf(stderr, "FD_FUZZ_TARGET must be one of calib, poses, times, pfm, npy, png, dtu_cam, "
-                         "dtu_pair, config; got '%s'\n", g_target.c_str());
+                         "dtu_pair, state_dict, config; got '%s'\n", g_target.c_str());
     std::exit(2);
   }
 }

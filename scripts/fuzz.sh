@@ -10,7 +10,7 @@ cd "$(dirname "$0")/.."
 seconds=20
 if [ "${1:-}" = "--seconds" ]; then seconds="$2"; shift 2; fi
 targets=("$@")
-[ ${#targets[@]} -gt 0 ] || targets=(calib poses times pfm npy png dtu_cam dtu_pair config)
+[ ${#targets[@]} -gt 0 ] || targets=(calib poses times pfm npy png dtu_cam dtu_pair state_dict config)
 [ -f build/libfusiondepth.so ] || { echo "fuzz: build/ first (scripts/setup.sh)"; exit 1; }
 command -v clang++ > /dev/null || { echo "fuzz: clang++ not found (scripts/setup.sh installs clang)"; exit 1; }
 if [ ! -f build-fuzz/build.ninja ]; then

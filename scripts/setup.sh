@@ -16,6 +16,7 @@ PACKAGES=(
   libgtest-dev libgmock-dev libbenchmark-dev
   clang libclang-rt-14-dev   # scripts/fuzz.sh: libFuzzer, ASan, UBSan
   python3-torch         # torchrun launches (dist test), torch.jit.load of exports (product test)
+  python3-torchvision   # the ImageNet weights' file format (weights reader test)
   openmpi-bin           # mpirun launches (dist test)
 )
 

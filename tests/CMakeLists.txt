@@ -94,7 +94,7 @@ target_compile_options(fusiondepth_fuzz_replay PRIVATE -fPIC)
 if(FD_USE_PCH)
   target_precompile_headers(fusiondepth_fuzz_replay REUSE_FROM fusiondepth)
 endif()
-foreach(target calib poses times pfm npy png dtu_cam dtu_pair config)
+foreach(target calib poses times pfm npy png dtu_cam dtu_pair state_dict config)
   add_test(NAME fuzz.replay_${target}
            COMMAND fusiondepth_fuzz_replay ${PROJECT_SOURCE_DIR}/fuzz/corpus/${target})
   set_tests_properties(fuzz.replay_${target} PROPERTIES ENVIRONMENT "FD_FUZZ_TARGET=${target}")

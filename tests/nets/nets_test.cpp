@@ -5,6 +5,7 @@
 
 #include <cmath>
 #include <cstdint>
+#include <cstdlib>
 #include <fstream>
 #include <iterator>
 #include <map>
@@ -15,6 +16,9 @@
 
 #include "fusiondepth/core/check.h"
 #include "fusiondepth/geometry/se3.h"
+#include "fusiondepth/io/npy.h"
+#include "fusiondepth/io/state_dict.h"
+#include "fusiondepth/io/text.h"
 #include "fusiondepth/nets/depth_net.h"
 #include "fusiondepth/nets/options.h"
 #include "fusiondepth/nets/pose_net.h"
@@ -539,6 +543,50 @@ TEST(ResNetWeights, SaveLoadRoundTrip) {
   EXPECT_EQ(value.toGenericDict().size(), 120u);
 }
 
+// The ImageNet files users download are Python's torch.save(torchvision.models.resnet18()
+// .state_dict(), f) (an OrderedDict in a zip, with the classifier fc.*). Debian's python3-torch
+// and python3-torchvision write such a file and every tensor of it as .npy (numbers drawn in
+// Python, so nothing here made them); the encoder loads the file and then holds exactly those
+// tensors, every one, and the six-channel PoseNet encoder the halved pair of conv1.
+TEST(ResNetWeights, ReadsTheFileTorchvisionWrites) {
+  const auto dir = fd::testing::temp_dir();
+  const std::string script =
+      "import sys, torch, torchvision\n"
+      "torch.manual_seed(5)\n"
+      "m = torchvision.models.resnet18()\n"
+      "for n, b in m.named_buffers():\n"
+      "    if b.is_floating_point(): b.uniform_(0.5, 1.5)\n"
+      "    else: b.fill_(7)\n"
+      "torch.save(m.state_dict(), sys.argv[1] + '/resnet18-f37072fd.pth')\n"
+      "import numpy\n"
+      "for k, v in m.state_dict().items():\n"
+      "    numpy.save(sys.argv[1] + '/' + k + '.npy', v.numpy())\n"
+      "print(len(m.state_dict()))\n";
+  fd::testing::write_text(dir + "/write.py", script);
+  const std::string command = "/usr/bin/python3 " + dir + "/write.py " + dir + " > " + dir + "/count.txt";
+  ASSERT_EQ(std::system(command.c_str()), 0)
+      << "needs Debian's python3-torch and python3-torchvision (scripts/setup.sh installs them)";
+  torch::manual_seed(9);
+  ResNetEncoder encoder;
+  const int64_t copied = load_resnet_weights(encoder, dir + "/resnet18-f37072fd.pth");
+  // 122 entries in the file: 120 of the encoder and the classifier's weight and bias.
+  EXPECT_EQ(std::stoi(io::read_lines(dir + "/count.txt").at(0)), 122);
+  EXPECT_EQ(copied, 120);
+  int compared = 0;
+  const auto compare = [&](const std::string& name, const torch::Tensor& value) {
+    const auto expected = io::read_npy(dir + "/" + name + ".npy");
+    EXPECT_TRUE(torch::equal(value.to(expected.scalar_type()), expected)) << name;
+    ++compared;
+  };
+  for (const auto& p : encoder->named_parameters()) compare(p.key(), p.value());
+  for (const auto& b : encoder->named_buffers()) compare(b.key(), b.value());
+  EXPECT_EQ(compared, 120);
+  ResNetEncoder pose(resnet_options(18, 2));
+  EXPECT_EQ(load_resnet_weights(pose, dir + "/resnet18-f37072fd.pth"), 120);
+  const auto w = io::read_npy(dir + "/conv1.weight.npy");
+  EXPECT_TRUE(torch::allclose(pose->named_parameters()["conv1.weight"], torch::cat({w, w}, 1) / 2.0));
+}
+
 TEST(ResNetWeights, ThreeChannelWeightsIntoSixChannelEncoder) {
   const std::string path = fd::testing::temp_dir() + "/resnet18.pt";
   auto a = trained_encoder(1);
@@ -631,7 +679,7 @@ TEST(ResNetWeights, ReadsPythonOrderedDictStateDicts) {
   // LibTorch 1.13's own reader cannot read it (collections.OrderedDict)...
   EXPECT_ANY_THROW(torch::pickle_load(read_bytes(path)));
   // ... read_state_dict can.
-  const auto state = read_state_dict(path);
+  const auto state = io::read_state_dict(path);
   EXPECT_EQ(state.size(), tensors.size());
   ASSERT_TRUE(state.count("fc.weight") && state.count("fc.bias") && state.count("bn1.num_batches_tracked"));
   EXPECT_TRUE(torch::equal(state.at("fc.weight"), fc_weight));

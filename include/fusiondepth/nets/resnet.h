@@ -48,13 +48,7 @@ class ResNetEncoderImpl : public torch::nn::Module {
 
 TORCH_MODULE(ResNetEncoder);
 
-// Reads a state_dict file: one written by Python's torch.save(model.state_dict(), path) (zip
-// format, PyTorch >= 1.6; the OrderedDict that Python's state_dict() returns is supported), or by
-// torch::pickle_save of a dict of tensors (save_resnet_weights). Non-tensor entries are skipped.
-// Throws fd::core::FileError naming the path when the file is missing, unreadable or not a dict.
-std::map<std::string, torch::Tensor> read_state_dict(const std::string& path);
-
-// Copies every tensor of the file whose name is a parameter or buffer of the encoder; names the
+// Copies every tensor of the file (io::read_state_dict) whose name is a parameter or buffer of the encoder; names the
 // encoder lacks (torchvision's fc.*) are ignored. With num_input_images N > 1, a 3-channel
 // conv1.weight [64,3,7,7] is repeated N times along dim 1 and divided by N (as Monodepth2 does).
 // A missing parameter or buffer (except num_batches_tracked, absent from old torchvision files)
