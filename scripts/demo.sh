@@ -57,7 +57,12 @@ echo "$scene" > "$out/scene.txt"
 if [ ! -f "$data/poses/09.txt" ]; then
   echo "== rendering the synthetic driving dataset into $data ($frames frames per sequence, 640x192)"
   rm -rf "$data"
-  "$bin" make_synthetic --out "$data" --sequences 00,01,02,09 --frames "$frames" --height 192 --width 640 --seed 0 \
+  "$bin" make_synthetic --out "$data" --sequences 00,01,02,05,09 --frames "$frames" --height 192 --width 640 --seed 0 \
+    "${grain_args[@]}"
+elif [ ! -f "$data/poses/05.txt" ]; then
+  echo "== rendering validation sequence 05 into $data"
+  rm -rf "$data/sequences/05"
+  "$bin" make_synthetic --out "$data" --sequences 05 --frames "$frames" --height 192 --width 640 --seed 0 \
     "${grain_args[@]}"
 fi
 if [ ! -f "$indoor/Cameras/pair.txt" ]; then

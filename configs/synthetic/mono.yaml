@@ -6,6 +6,7 @@ data:
   height: 96
   width: 320
   train_sequences: ["00", "01", "02"]
+  val_sequences: ["05"]   # the validation loss of train.val_every (scripts/demo.sh renders it)
   test_sequences: ["09"]
   frame_ids: [0, -1, 1]
   intrinsics: calib

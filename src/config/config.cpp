@@ -29,6 +29,9 @@ void visit(V& v, data::DatasetOptions& o) {
   v.field("width", o.width);
   v.field("train_sequences", o.train_sequences);
   v.field("test_sequences", o.test_sequences);
+  v.field("cameras", o.cameras);
+  v.field("val_stride", o.val_stride);
+  v.field("val_sequences", o.val_sequences);
   v.field("frame_ids", o.frame_ids);
   v.field("intrinsics", o.intrinsics);
   v.field("depth_dir", o.depth_dir);

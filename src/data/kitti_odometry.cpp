@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cstdio>
 #include <filesystem>
+#include <utility>
 
 #include "fusiondepth/core/check.h"
 #include "fusiondepth/geometry/camera.h"
@@ -111,6 +112,15 @@ std::string frame_name(int frame) {
   return buffer;
 }
 
+KittiReadOptions training_read_options(const DatasetOptions& options, KittiReadOptions::Split split,
+                                       bool require_poses) {
+  KittiReadOptions read;
+  read.require_poses = require_poses;
+  read.cameras = options.cameras;
+  read.split = options.val_stride > 0 ? split : KittiReadOptions::Split::kAll;
+  return read;
+}
+
 KittiOdometry::KittiOdometry(const DatasetOptions& options, const std::vector<std::string>& sequences,
                              const KittiReadOptions& read_options)
     : options_(options), read_options_(read_options) {
@@ -122,10 +132,23 @@ KittiOdometry::KittiOdometry(const DatasetOptions& options, const std::vector<st
     min_offset = std::min(min_offset, id);
     max_offset = std::max(max_offset, id);
   }
-  for (const auto& id : sequences) {
+  FD_CHECK_ARG(!read_options_.cameras.empty(), "no camera to read for the dataset at ", options_.root);
+  const int val_stride = options_.val_stride;
+  FD_CHECK_ARG(read_options_.split == KittiReadOptions::Split::kAll || val_stride > 0,
+               "a validation split needs data.val_stride > 0");
+  // Each camera of each sequence is a monocular sequence of its own.
+  std::vector<std::pair<int, std::string>> streams;
+  for (int camera : read_options_.cameras) {
+    for (const auto& id : sequences) streams.emplace_back(camera, id);
+  }
+  for (const auto& [camera, id] : streams) {
     FD_CHECK_ARG(is_sequence_id(id), "sequence ids are two-digit strings such as '07', got '", id, "'");
+    FD_CHECK_ARG(camera == 2 || camera == 3, "camera ", camera, ": the colour cameras are 2 and 3");
+    FD_CHECK_ARG(camera == 2 || !read_options_.load_depth, "ground-truth depth (", options_.depth_dir,
+                 ") exists for camera 2 only: read camera 3 without it (data.cameras: [2] for supervised training)");
     Sequence seq;
     seq.id = id;
+    seq.camera = camera;
     seq.dir = sequence_dir(options_.root, id);
     io::require_exists(seq.dir, "sequence folder");
     seq.calib = read_calibration((fs::path(seq.dir) / "calib.txt").string());
@@ -137,7 +160,7 @@ KittiOdometry::KittiOdometry(const DatasetOptions& options, const std::vector<st
     // only (signature, IHDR, IEND): a missing, empty, truncated or non-PNG file, or one of another
     // size or type, fails here with its path rather than hours into training (or, with
     // data.skip_bad_frames, drops that frame).
-    const fs::path image_dir = fs::path(seq.dir) / "image_2";
+    const fs::path image_dir = fs::path(seq.dir) / ("image_" + std::to_string(camera));
     io::require_exists(image_dir.string(), "image folder");
     const bool skip = options_.skip_bad_frames;
     if (!skip) {
@@ -165,7 +188,7 @@ KittiOdometry::KittiOdometry(const DatasetOptions& options, const std::vector<st
         FD_CHECK_FILE(info.width == first.width && info.height == first.height, "image ", image_path, " is ",
                       info.width, "x", info.height, " but ", frame_name(first_frame), ".png of the sequence is ",
                       first.width, "x", first.height);
-        if (read_options_.load_depth) {
+        if (read_options_.load_depth && camera == 2) {
           const auto depth_path = (fs::path(seq.dir) / options_.depth_dir / (frame_name(f) + ".png")).string();
           io::require_exists(depth_path, "ground-truth depth");
           const auto depth = io::read_png_info(depth_path);
@@ -188,7 +211,7 @@ KittiOdometry::KittiOdometry(const DatasetOptions& options, const std::vector<st
     seq.image_width = first.width;
     seq.image_height = first.height;
     if (options_.intrinsics == "calib") {
-      seq.K = geometry::scale_intrinsics(seq.calib.K(2).to(torch::kFloat32), first.width, first.height,
+      seq.K = geometry::scale_intrinsics(seq.calib.K(camera).to(torch::kFloat32), first.width, first.height,
                                          options_.width, options_.height);
     } else {
       seq.K = geometry::monodepth2_kitti_intrinsics(options_.width, options_.height);
@@ -199,7 +222,7 @@ KittiOdometry::KittiOdometry(const DatasetOptions& options, const std::vector<st
       FD_CHECK_FILE(world_from_cam0.size(0) == seq.num_frames, poses_path, ": ",
                     world_from_cam0.size(0), " poses but ", times_path, " lists ", seq.num_frames,
                     " frames");
-      seq.world_from_cam2 = torch::matmul(world_from_cam0, seq.calib.cam0_from_cam(2));
+      seq.world_from_cam = torch::matmul(world_from_cam0, seq.calib.cam0_from_cam(camera));
     } else {
       FD_CHECK_FILE(!read_options_.require_poses, "poses file not found: ", poses_path,
                     " (needed for ground-truth poses)");
@@ -208,16 +231,19 @@ KittiOdometry::KittiOdometry(const DatasetOptions& options, const std::vector<st
     for (int f = -min_offset; f < seq.num_frames - max_offset; ++f) {
       const bool usable = std::none_of(options_.frame_ids.begin(), options_.frame_ids.end(),
                                        [&](int offset) { return bad[static_cast<size_t>(f + offset)]; });
-      if (usable) items_.push_back({s, f});
+      const bool held_out = val_stride > 0 && f % val_stride == val_stride - 1;
+      const bool wanted = read_options_.split == KittiReadOptions::Split::kAll ||
+                          (read_options_.split == KittiReadOptions::Split::kValidation) == held_out;
+      if (usable && wanted) items_.push_back({s, f});
     }
     sequences_.push_back(std::move(seq));
   }
   // Batches hold poses for all samples or none: when only some sequences have poses (and none
   // are required), the poses are not used.
   const bool all_poses = std::all_of(sequences_.begin(), sequences_.end(),
-                                     [](const Sequence& s) { return s.world_from_cam2.defined(); });
+                                     [](const Sequence& s) { return s.world_from_cam.defined(); });
   if (!all_poses) {
-    for (auto& s : sequences_) s.world_from_cam2 = torch::Tensor();
+    for (auto& s : sequences_) s.world_from_cam = torch::Tensor();
   }
   if (items_.empty()) {
     std::string lengths;
@@ -236,19 +262,21 @@ Sample KittiOdometry::get(size_t index) const {
   Sample sample;
   sample.frame_ids = options_.frame_ids;
   sample.sequence = seq.id;
+  sample.camera = seq.camera;
   sample.frame = item.frame;
   sample.K = seq.K.clone();
   for (int offset : options_.frame_ids) {
     const int f = item.frame + offset;
-    const auto path = (fs::path(seq.dir) / "image_2" / (frame_name(f) + ".png")).string();
+    const auto path = (fs::path(seq.dir) / ("image_" + std::to_string(seq.camera)) / (frame_name(f) + ".png")).string();
     io::ImageSize size;
     sample.images.push_back(io::read_rgb(path, options_.height, options_.width, &size));
     FD_CHECK_FILE(size.width == seq.image_width && size.height == seq.image_height, path, ": image is ",
                   size.width, "x", size.height, " but the sequence's images are ", seq.image_width,
                   "x", seq.image_height);
-    if (seq.world_from_cam2.defined()) sample.poses.push_back(seq.world_from_cam2[f].clone());
+    if (seq.world_from_cam.defined()) sample.poses.push_back(seq.world_from_cam[f].clone());
   }
   if (read_options_.load_depth) {
+    FD_CHECK_ARG(seq.camera == 2, "ground-truth depth (", options_.depth_dir, ") is read for camera 2 only");
     const auto path =
         (fs::path(seq.dir) / options_.depth_dir / (frame_name(item.frame) + ".png")).string();
     sample.depth = io::read_depth_png(path).unsqueeze(0);

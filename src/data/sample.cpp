@@ -79,6 +79,7 @@ Batch collate(const std::vector<Sample>& samples) {
       depths.push_back(s.depth);
     }
     batch.sequences.push_back(s.sequence);
+    batch.cameras.push_back(s.camera);
     batch.frames.push_back(s.frame);
   }
   for (auto& v : images) batch.images.push_back(torch::stack(v));

@@ -170,7 +170,7 @@ Mat4d inverse_rigid(const Mat4d& m) {
 
 std::string kitti_calib(const SyntheticIntrinsics& K) {
   std::string text;
-  const double offsets[4] = {0.0, -0.54, -kSyntheticCam2OffsetX, -0.48};  // P[0,3] / fx
+  const double offsets[4] = {0.0, -0.54, -kSyntheticCam2OffsetX, -kSyntheticCam3OffsetX};  // P[0,3] / fx
   for (int i = 0; i < 4; ++i) {
     const double P[12] = {K.fx, 0, K.cx, offsets[i] * K.fx, 0, K.fy, K.cy, 0, 0, 0, 1, 0};
     text += "P" + std::to_string(i) + ": " + format_numbers(P, 12) + "\n";
@@ -181,9 +181,10 @@ std::string kitti_calib(const SyntheticIntrinsics& K) {
 }
 
 void write_kitti_sequence_files(const std::string& out_dir, const std::string& id,
-                                const SyntheticScene& scene, bool velodyne) {
+                                const SyntheticScene& scene, bool velodyne, bool stereo) {
   const std::string seq_dir = join_path(join_path(out_dir, "sequences"), id);
   for (const char* sub : {"image_2", "depth_2", "label_2"}) make_dirs(join_path(seq_dir, sub));
+  if (stereo) make_dirs(join_path(seq_dir, "image_3"));
   if (velodyne) make_dirs(join_path(seq_dir, "velodyne"));
   make_dirs(join_path(out_dir, "poses"));
   write_text(join_path(seq_dir, "calib.txt"), kitti_calib(scene.intrinsics()));
@@ -200,13 +201,14 @@ void write_kitti_sequence_files(const std::string& out_dir, const std::string& i
 }
 
 void write_kitti_frame(const std::string& out_dir, const std::string& id,
-                       const SyntheticScene& scene, int frame, bool velodyne) {
+                       const SyntheticScene& scene, int frame, bool velodyne, bool stereo) {
   const std::string seq_dir = join_path(join_path(out_dir, "sequences"), id);
   const std::string name = printf_string("%06d", frame);
   const SyntheticFrame rendered = scene.render(frame);
   write_png(join_path(join_path(seq_dir, "image_2"), name + ".png"), bgr8(rendered));
   write_png(join_path(join_path(seq_dir, "depth_2"), name + ".png"), depth16(rendered));
   write_png(join_path(join_path(seq_dir, "label_2"), name + ".png"), label8(rendered));
+  if (stereo) write_png(join_path(join_path(seq_dir, "image_3"), name + ".png"), bgr8(scene.render(frame, 3)));
   if (velodyne) {
     write_velodyne(join_path(join_path(seq_dir, "velodyne"), name + ".bin"), scene.velodyne(frame));
   }
@@ -303,6 +305,7 @@ void SyntheticOptions::Check() const {
                "synthetic option format = 'dtu' needs preset ", "'indoor' (preset = '", preset,
                "')");
   FD_CHECK_ARG(!sequences.empty(), "synthetic option sequences is empty: give at least one id");
+  FD_CHECK_ARG(!stereo || format == "kitti", "synthetic option stereo needs format 'kitti' (format = '", format, "')");
   std::set<std::string> seen;
   for (const std::string& id : sequences) {
     FD_CHECK_ARG(is_two_digit_id(id), "synthetic option sequences: '", id,
@@ -360,7 +363,7 @@ void make_synthetic(const std::string& out_dir, const SyntheticOptions& options)
     }
   } else {
     for (size_t s = 0; s < scenes.size(); ++s) {
-      write_kitti_sequence_files(out_dir, options.sequences[s], scenes[s], velodyne);
+      write_kitti_sequence_files(out_dir, options.sequences[s], scenes[s], velodyne, options.stereo);
     }
   }
 
@@ -387,7 +390,7 @@ void make_synthetic(const std::string& out_dir, const SyntheticOptions& options)
         if (dtu) {
           write_dtu_frame(out_dir, options.sequences[s], scenes[s], frame);
         } else {
-          write_kitti_frame(out_dir, options.sequences[s], scenes[s], frame, velodyne);
+          write_kitti_frame(out_dir, options.sequences[s], scenes[s], frame, velodyne, options.stereo);
         }
         std::lock_guard<std::mutex> lock(mutex);
         progress.step();

@@ -1449,6 +1449,8 @@ SyntheticIntrinsics synthetic_intrinsics(int height, int width) {
 
 Mat4d synthetic_cam0_from_cam2() { return translation({kSyntheticCam2OffsetX, 0, 0}).mat4(); }
 
+Mat4d synthetic_cam0_from_cam3() { return translation({kSyntheticCam3OffsetX, 0, 0}).mat4(); }
+
 Mat4d synthetic_cam0_from_velodyne() {
   return {0, -1, 0, 0, 0, 0, -1, -0.08, 1, 0, 0, -0.27, 0, 0, 0, 1};
 }
@@ -1512,15 +1514,17 @@ Mat4d SyntheticScene::world_from_cam2(int frame) const {
       .mat4();
 }
 
-SyntheticFrame SyntheticScene::render(int frame) const {
+SyntheticFrame SyntheticScene::render(int frame, int camera) const {
   FD_CHECK_ARG(frame >= 0 && frame < frames(), "frame ", frame, " out of range [0, ", frames(),
                ")");
+  FD_CHECK_ARG(camera == 2 || camera == 3, "camera ", camera, ": the rendered cameras are 2 and 3");
   const Model& m = *model_;
   const SyntheticIntrinsics& K = m.K;
   std::vector<Box> moving;
-  const Rigid scene_from_cam2 =
-      m.scene_from_cam0[frame] * rigid_from_mat4(synthetic_cam0_from_cam2());
-  const View view = make_camera_view(m, frame, scene_from_cam2, moving);
+  const Rigid scene_from_cam =
+      m.scene_from_cam0[frame] *
+      rigid_from_mat4(camera == 2 ? synthetic_cam0_from_cam2() : synthetic_cam0_from_cam3());
+  const View view = make_camera_view(m, frame, scene_from_cam, moving);
 
   SyntheticFrame out;
   out.height = K.height;

@@ -70,6 +70,7 @@ data::Batch select_rows(const data::Batch& batch, const std::vector<int64_t>& ro
   out.inv_K = batch.inv_K.index_select(0, index);
   for (int64_t r : rows) {
     out.sequences.push_back(batch.sequences[static_cast<size_t>(r)]);
+    out.cameras.push_back(batch.cameras[static_cast<size_t>(r)]);
     out.frames.push_back(batch.frames[static_cast<size_t>(r)]);
   }
   return out;
@@ -126,8 +127,12 @@ class ObservationStore {
   int64_t computed() const { return computed_; }
 
  private:
+  // "SS_NNNNNN" for camera 2 (as always), "SS_image_3_NNNNNN" for camera 3.
   static std::string key(const data::Batch& batch, int64_t i) {
-    return batch.sequences[static_cast<size_t>(i)] + "_" + data::frame_name(batch.frames[static_cast<size_t>(i)]);
+    const auto r = static_cast<size_t>(i);
+    const int camera = r < batch.cameras.size() ? batch.cameras[r] : 2;
+    return batch.sequences[r] + (camera == 2 ? "" : "_image_" + std::to_string(camera)) + "_" +
+           data::frame_name(batch.frames[r]);
   }
 
   torch::Tensor load(const std::string& k) {
@@ -164,13 +169,10 @@ TrainResult train_fusion(const FusionTrainerOptions& o) {
   core::set_num_threads(o.train.threads);
   const auto device = resolve_training_device(o.train.device);
 
-  data::KittiReadOptions read;
-  read.require_poses = true;  // the MVSNet needs known poses
-  data::KittiOdometry dataset(o.data, o.data.train_sequences, read);
-  std::unique_ptr<data::KittiOdometry> val_dataset;
-  if (o.train.val_every > 0) {
-    val_dataset = std::make_unique<data::KittiOdometry>(o.data, o.data.test_sequences, read);
-  }
+  // The MVSNet needs known poses.
+  using Split = data::KittiReadOptions::Split;
+  data::KittiOdometry dataset(o.data, o.data.train_sequences, data::training_read_options(o.data, Split::kTrain, true));
+  const auto val_dataset = make_validation_set(o.data, o.train, true);
 
   auto depth = load_depth_net(o.depth, o.fusion.depth_checkpoint, device);  // the loop sets train mode
   NamedModules stage1{{"depth", depth.get()}};

@@ -57,6 +57,26 @@ torch::Device resolve_device(const std::string& device, int local_rank) {
   return select_device(device, visible, local_rank);
 }
 
+void check_validation_split(const data::DatasetOptions& data, const TrainOptions& train) {
+  FD_CHECK_ARG(train.val_every == 0 || data.val_stride > 0 || !data.val_sequences.empty(), "train.val_every=",
+               train.val_every, " needs a validation set: frames held out of the training sequences "
+               "(data.val_stride, e.g. 10: every 10th frame) or sequences of their own (data.val_sequences), or "
+               "train.val_every=0 (the test sequences never validate)");
+}
+
+std::unique_ptr<data::KittiOdometry> make_validation_set(const data::DatasetOptions& data, const TrainOptions& train,
+                                                         bool require_poses) {
+  if (train.val_every == 0) return nullptr;
+  check_validation_split(data, train);
+  using Split = data::KittiReadOptions::Split;
+  if (!data.val_sequences.empty()) {
+    return std::make_unique<data::KittiOdometry>(data, data.val_sequences,
+                                                 data::training_read_options(data, Split::kAll, require_poses));
+  }
+  return std::make_unique<data::KittiOdometry>(data, data.train_sequences,
+                                               data::training_read_options(data, Split::kValidation, require_poses));
+}
+
 torch::Device resolve_training_device(const std::string& device) {
   return resolve_device(device, distributed_options_from_environment().local_rank);
 }

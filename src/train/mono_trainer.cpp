@@ -64,13 +64,10 @@ TrainResult train_mono(const MonoTrainerOptions& o) {
   const auto device = resolve_training_device(o.train.device);
   const bool bf16 = autocast_enabled("train_mono", o.train.autocast, device);
 
-  data::KittiReadOptions read;
-  read.require_poses = o.pose.source == "gt";
-  data::KittiOdometry dataset(o.data, o.data.train_sequences, read);
-  std::unique_ptr<data::KittiOdometry> val_dataset;
-  if (o.train.val_every > 0) {
-    val_dataset = std::make_unique<data::KittiOdometry>(o.data, o.data.test_sequences, read);
-  }
+  using Split = data::KittiReadOptions::Split;
+  const bool poses = o.pose.source == "gt";
+  data::KittiOdometry dataset(o.data, o.data.train_sequences, data::training_read_options(o.data, Split::kTrain, poses));
+  const auto val_dataset = make_validation_set(o.data, o.train, poses);
 
   nets::DepthNet depth(o.depth);
   depth->to(device);

@@ -25,8 +25,11 @@ void MvsTrainerOptions::Check() const {
 namespace {
 
 std::unique_ptr<data::Dataset> make_dataset(const data::DatasetOptions& d, const std::vector<std::string>& seqs,
-                                            bool load_depth) {
+                                            bool load_depth, data::KittiReadOptions::Split split) {
   if (d.format == "dtu") {
+    FD_CHECK_ARG(split != data::KittiReadOptions::Split::kValidation,
+                 "train.val_every: the DTU layout (data.format dtu) holds out no frames (data.val_stride); validate "
+                 "on scans of their own (data.val_sequences)");
     data::DtuOptions o;
     o.root = d.root;
     o.scans.clear();
@@ -36,8 +39,8 @@ std::unique_ptr<data::Dataset> make_dataset(const data::DatasetOptions& d, const
     o.num_sources = static_cast<int>(d.frame_ids.size()) - 1;
     return std::make_unique<data::DtuDataset>(o);
   }
-  data::KittiReadOptions read;
-  read.require_poses = true;  // the cost volume needs known poses
+  // The cost volume needs known poses.
+  auto read = data::training_read_options(d, split, true);
   read.load_depth = load_depth;
   return std::make_unique<data::KittiOdometry>(d, seqs, read);
 }
@@ -51,9 +54,15 @@ TrainResult train_mvs(const MvsTrainerOptions& o) {
   const auto device = resolve_training_device(o.train.device);
   const bool bf16 = autocast_enabled("train_mvs", o.train.autocast, device);
   const bool supervised = o.loss.mode == "supervised";
-  auto dataset = make_dataset(o.data, o.data.train_sequences, supervised);
+  using Split = data::KittiReadOptions::Split;
+  auto dataset = make_dataset(o.data, o.data.train_sequences, supervised, Split::kTrain);
   std::unique_ptr<data::Dataset> val_dataset;
-  if (o.train.val_every > 0) val_dataset = make_dataset(o.data, o.data.test_sequences, supervised);
+  if (o.train.val_every > 0) {
+    check_validation_split(o.data, o.train);
+    val_dataset = o.data.val_sequences.empty()
+                      ? make_dataset(o.data, o.data.train_sequences, supervised, Split::kValidation)
+                      : make_dataset(o.data, o.data.val_sequences, supervised, Split::kAll);
+  }
 
   nets::CascadeMvsNet net(o.mvs);
   net->to(device);

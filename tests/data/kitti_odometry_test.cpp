@@ -19,6 +19,7 @@ namespace {
 using fd::testing::error_of;
 using fd::testing::temp_dir;
 using fd::testing::write_text;
+namespace fs = std::filesystem;
 
 constexpr double kFx = 100, kCx = 31.5, kCy = 15.5, kBaseline2 = 0.06;
 
@@ -131,6 +132,82 @@ TEST(KittiOdometry, SkipsFramesWhoseNeighboursAreOutsideAndLoadsSamples) {
   auto pose = s.poses[0];
   EXPECT_DOUBLE_EQ(pose[2][3].item<double>(), 2.0);
   EXPECT_NEAR(pose[0][3].item<double>(), -kBaseline2, 1e-12);
+}
+
+// Both colour cameras: each sequence is read once per camera, camera 3 from image_3 with P3's K and
+// world_from_cam0 * cam0_from_cam3 (x + 0.48 m in this calib, camera 2: x - 0.06 m); the samples
+// say their camera; GT depth exists for camera 2 only.
+TEST(KittiOdometry, ReadsBothCamerasWithTheirOwnIntrinsicsAndPoses) {
+  const auto root = temp_dir();
+  make_sequence(root, "00", 6);
+  const auto dir = sequence_dir(root, "00");
+  std::string calib = calib_text();
+  calib.replace(calib.find("P3: 100 0 31.5"), 14, "P3: 100 0 29.5");
+  write_text(dir + "/calib.txt", calib);
+  for (int f = 0; f < 6; ++f) io::write_rgb(dir + "/image_3/" + frame_name(f) + ".png", torch::full({3, 32, 64}, 0.9));
+  const auto o = tiny_options(root);
+  KittiReadOptions read;
+  read.cameras = {2, 3};
+  KittiOdometry both(o, {"00"}, read);
+  KittiOdometry left(o, {"00"});
+  ASSERT_EQ(left.size(), 4u);
+  ASSERT_EQ(both.size(), 8u);
+  int seen[4] = {0, 0, 0, 0};
+  for (size_t i = 0; i < both.size(); ++i) {
+    const auto s = both.get(i);
+    ASSERT_TRUE(s.camera == 2 || s.camera == 3);
+    ++seen[s.camera];
+    const auto t = s.poses[0].index({torch::indexing::Slice(0, 3), 3});
+    const double x = s.camera == 2 ? -kBaseline2 : 0.48;
+    EXPECT_NEAR(t[0].item<double>(), x, 1e-9) << "camera " << s.camera;
+    EXPECT_NEAR(t[2].item<double>(), s.frame, 1e-9);
+    // cx scales with the image about pixel centres, (cx + 0.5) * 32 / 64 - 0.5: P2's 31.5 -> 15.5,
+    // P3's 29.5 -> 14.5.
+    EXPECT_NEAR(s.K[0][2].item<double>(), s.camera == 2 ? 15.5 : 14.5, 1e-5);
+    EXPECT_NEAR(s.images[0].mean().item<double>(), s.camera == 2 ? s.frame / 10.0 : 0.9, 0.01);
+  }
+  EXPECT_EQ(seen[2], 4);
+  EXPECT_EQ(seen[3], 4);
+  KittiReadOptions depth = read;
+  depth.load_depth = true;
+  const auto msg = error_of([&] { KittiOdometry d(o, {"00"}, depth); });
+  EXPECT_NE(msg.find("exists for camera 2 only"), std::string::npos) << msg;
+  read.cameras = {3};
+  fs::remove(dir + "/image_3/000004.png");
+  const auto missing = error_of([&] { KittiOdometry d(o, {"00"}, read); });
+  EXPECT_NE(missing.find("image_3"), std::string::npos) << missing;
+}
+
+// data.val_stride = N holds out the target frames f % N == N - 1 of the training sequences: the
+// training and validation splits are disjoint and together every sample; without a stride both
+// are the whole set. Bad cameras and strides are refused naming the key.
+TEST(KittiOdometry, ValidationSplitHoldsOutEveryNthFrame) {
+  const auto root = temp_dir();
+  make_sequence(root, "00", 23, /*depth=*/false);
+  auto o = tiny_options(root);
+  using Split = KittiReadOptions::Split;
+  EXPECT_EQ(KittiOdometry(o, {"00"}, training_read_options(o, Split::kTrain, true)).size(), 21u);
+  o.val_stride = 5;
+  KittiOdometry train(o, {"00"}, training_read_options(o, Split::kTrain, true));
+  KittiOdometry val(o, {"00"}, training_read_options(o, Split::kValidation, true));
+  KittiOdometry all(o, {"00"});
+  ASSERT_EQ(all.size(), 21u);  // frames 1..21 have t-1 and t+1
+  ASSERT_EQ(val.size(), 4u);
+  EXPECT_EQ(train.size(), 17u);
+  std::vector<int> held;
+  for (const auto& item : val.items()) held.push_back(item.frame);
+  EXPECT_EQ(held, (std::vector<int>{4, 9, 14, 19}));
+  for (const auto& item : train.items()) {
+    EXPECT_NE(item.frame % 5, 4) << item.frame;
+  }
+  auto bad = tiny_options(root);
+  bad.val_stride = 1;
+  EXPECT_NE(error_of([&] { bad.Check(); }).find("data.val_stride"), std::string::npos);
+  bad = tiny_options(root);
+  bad.cameras = {4};
+  EXPECT_NE(error_of([&] { bad.Check(); }).find("data.cameras"), std::string::npos);
+  bad.cameras = {2, 2};
+  EXPECT_NE(error_of([&] { bad.Check(); }).find("must not repeat camera 2"), std::string::npos);
 }
 
 TEST(KittiOdometry, Monodepth2FixedIntrinsicsByConfig) {

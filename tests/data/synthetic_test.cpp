@@ -256,6 +256,38 @@ TEST(SyntheticScene, DepthAndPosesWarpStaticSurfaces) {
   EXPECT_LT(self.static_error, 1e-4);
 }
 
+// Camera 3 is the right colour camera, 0.54 m beside camera 2 on the rig (calib.txt's P2 and P3):
+// a pixel of camera 2 at depth d shows the same surface at u - fx 0.54 / d in camera 3, with the
+// same depth and colour (both render the same instant), away from occlusion edges.
+TEST(SyntheticScene, CameraThreeIsTheRightCameraOfTheRig) {
+  const SyntheticScene scene(driving_config(0, 96, 320));
+  const SyntheticFrame left = scene.render(4), right = scene.render(4, 3);
+  EXPECT_NE(left.rgb, right.rgb);
+  const double fx = scene.intrinsics().fx, baseline = kSyntheticCam3OffsetX - kSyntheticCam2OffsetX;
+  EXPECT_NEAR(baseline, 0.54, 1e-12);
+  std::vector<double> depth_error, colour_error;
+  for (int v = 0; v < left.height; ++v) {
+    for (int u = 0; u < left.width; ++u) {
+      const double d = left.depth[static_cast<size_t>(v) * left.width + u];
+      if (d < 2 || d > 60) continue;
+      const int u3 = static_cast<int>(std::lround(u - fx * baseline / d));
+      if (u3 < 0 || u3 >= right.width) continue;
+      const size_t a = static_cast<size_t>(v) * left.width + u, b = static_cast<size_t>(v) * right.width + u3;
+      if (right.depth[b] <= 0) continue;
+      depth_error.push_back(std::abs(right.depth[b] - d) / d);
+      colour_error.push_back(std::abs(right.rgb[b * 3 + 1] - left.rgb[a * 3 + 1]));
+    }
+  }
+  ASSERT_GT(depth_error.size(), 10000u);
+  const auto median = [](std::vector<double> x) {
+    std::nth_element(x.begin(), x.begin() + static_cast<long>(x.size() / 2), x.end());
+    return x[x.size() / 2];
+  };
+  EXPECT_LT(median(depth_error), 0.02);
+  EXPECT_LT(median(colour_error), 0.05);
+  EXPECT_ANY_THROW(scene.render(4, 1));
+}
+
 // The optional grain (SceneConfig::low_texture_grain) textures the plain walls and trucks and
 // nothing else: the same geometry, labels, poses and velodyne scans, the same colours away from
 // those surfaces, and on them a change that varies from pixel to pixel around a zero mean.

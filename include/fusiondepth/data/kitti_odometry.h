@@ -1,5 +1,6 @@
 // KITTI odometry reader (also reads the synthetic datasets, which use the same layout):
-//   ROOT/sequences/SS/{image_2/NNNNNN.png, calib.txt, times.txt, velodyne/NNNNNN.bin,
+//   ROOT/sequences/SS/{image_2/NNNNNN.png, image_3/NNNNNN.png (camera 3, when read), calib.txt,
+//                      times.txt, velodyne/NNNNNN.bin,
 //                      depth_2/NNNNNN.png (GT depth, optional)}
 //   ROOT/poses/SS.txt  (world_from_cam0, one 3x4 row-major matrix per line; optional)
 #pragma once
@@ -44,7 +45,18 @@ struct KittiReadOptions {
   bool load_depth = false;
   // Require poses/SS.txt (for metric poses / multi-view stages).
   bool require_poses = false;
+  // Colour cameras read from each sequence (2: image_2, 3: image_3), one after the other.
+  std::vector<int> cameras = {2};
+  // Which target frames of DatasetOptions::val_stride's split: all, the training frames (not held
+  // out) or the held-out validation frames.
+  enum class Split { kAll, kTrain, kValidation };
+  Split split = Split::kAll;
 };
+
+// The read options of a trainer's training (split kTrain) or validation (kValidation) set: the
+// cameras of options.cameras, poses required when `require_poses`.
+KittiReadOptions training_read_options(const DatasetOptions& options, KittiReadOptions::Split split,
+                                       bool require_poses);
 
 class KittiOdometry : public Dataset {
  public:
@@ -64,12 +76,13 @@ class KittiOdometry : public Dataset {
 
   struct Sequence {
     std::string id;
+    int camera = 2;                   // 2: image_2, 3: image_3
     std::string dir;
     int num_frames = 0;
     int image_width = 0, image_height = 0;  // native image size
     Calibration calib;
     torch::Tensor K;                  // [4,4] float32 at the training resolution
-    torch::Tensor world_from_cam2;    // [N,4,4] float64, undefined without poses
+    torch::Tensor world_from_cam;     // [N,4,4] float64 of `camera`, undefined without poses
   };
   const std::vector<Sequence>& sequences() const { return sequences_; }
 

@@ -18,6 +18,15 @@ struct DatasetOptions {
   // Two-digit sequence ids ("00".."21") for training and testing.
   std::vector<std::string> train_sequences = {"00"};
   std::vector<std::string> test_sequences = {"09"};
+  // Colour cameras of the training sequences, each read as a monocular sequence with its own K
+  // (calib.txt's P2 / P3) and poses (world_from_cam0 * cam0_from_camN): [2] (image_2) or [2, 3]
+  // (image_2 and image_3, as the paper's KITTI training set). Test sequences use camera 2.
+  std::vector<int> cameras = {2};
+  // Validation of train.val_every, one of two kinds (never the test sequences): every
+  // val_stride-th target frame of the training sequences (frame % val_stride == val_stride - 1,
+  // each camera) held out of training (0 = none), or whole sequences of their own.
+  int val_stride = 0;
+  std::vector<std::string> val_sequences;
   // Frame offsets of a sample; the first must be 0 (the target frame).
   std::vector<int> frame_ids = {0, -1, 1};
   // "calib": K from the sequence's P2 scaled to (width, height); "monodepth2": Monodepth2's

@@ -16,6 +16,7 @@ struct Sample {
                                        // empty when the dataset has no poses
   torch::Tensor depth;                 // [1,Hd,Wd] float32 GT depth (metres, 0 = none), or undefined
   std::string sequence;                // e.g. "09"
+  int camera = 2;                      // colour camera: 2 (image_2) or 3 (image_3)
   int frame = 0;                       // target frame index in the sequence
 
   // Position of `frame_id` in frame_ids; throws when absent.
@@ -30,6 +31,7 @@ struct Batch {
   std::vector<torch::Tensor> poses;   // per frame id: [B,4,4] float64 world_from_cam, or empty
   torch::Tensor depth;                // [B,1,Hd,Wd] or undefined
   std::vector<std::string> sequences;
+  std::vector<int> cameras;           // per sample: 2 or 3
   std::vector<int> frames;
 
   int64_t size() const { return static_cast<int64_t>(frames.size()); }

@@ -60,6 +60,7 @@ struct SyntheticIntrinsics {
 
 inline constexpr double kSyntheticCameraHeight = 1.65;  // metres, cam0 above the road (driving)
 inline constexpr double kSyntheticCam2OffsetX = -0.06;  // metres, camera-2 centre x in cam0
+inline constexpr double kSyntheticCam3OffsetX = 0.48;   // metres, camera-3 centre x in cam0
 inline constexpr double kSyntheticFrameInterval = 0.1;  // seconds between frames (times.txt)
 inline constexpr double kSyntheticVelodyneMaxRange = 120.0;  // metres
 // DTU cam files: depth_min and depth_interval (metres). For images with H <= W the z-depths of
@@ -72,6 +73,7 @@ inline constexpr double kDtuDepthInterval = 0.015;
 SyntheticIntrinsics synthetic_intrinsics(int height, int width);
 // Translation (-0.06, 0, 0).
 Mat4d synthetic_cam0_from_cam2();
+Mat4d synthetic_cam0_from_cam3();
 // KITTI "Tr": rotation rows [0,-1,0],[0,0,-1],[1,0,0], translation (0, -0.08, -0.27).
 Mat4d synthetic_cam0_from_velodyne();
 
@@ -129,8 +131,9 @@ class SyntheticScene {
   Mat4d world_from_cam0(int frame) const;
   // Pose of camera 2 (the rendered camera) = world_from_cam0 * cam0_from_cam2.
   Mat4d world_from_cam2(int frame) const;
-  // Renders camera 2 at `frame`: RGB (2x2 supersampled), depth and labels.
-  SyntheticFrame render(int frame) const;
+  // Renders camera 2 (or 3, the right colour camera of the rig, calib.txt's P3) at `frame`: RGB
+  // (2x2 supersampled), depth and labels.
+  SyntheticFrame render(int frame, int camera = 2) const;
   // Simulated 64-beam scan at `frame`: elevations +2 .. -24.8 deg, 0.35 deg azimuth step over
   // 360 deg, returns up to kSyntheticVelodyneMaxRange. Points in the velodyne frame.
   std::vector<VelodynePoint> velodyne(int frame) const;
@@ -160,6 +163,8 @@ struct SyntheticOptions {
   bool velodyne = true;
   // SceneConfig::low_texture_grain (driving), in [0, 1].
   float low_texture_grain = 0.f;
+  // Also write camera 3, the right colour camera, as sequences/SS/image_3 (format "kitti").
+  bool stereo = false;
 
   // Throws std::invalid_argument naming the field, the value and the rule.
   void Check() const;
@@ -171,6 +176,7 @@ struct SyntheticOptions {
 //
 // format "kitti", per sequence SS and frame NNNNNN:
 //   sequences/SS/image_2/NNNNNN.png  8-bit RGB
+//   sequences/SS/image_3/NNNNNN.png  8-bit RGB of camera 3 (stereo only)
 //   sequences/SS/depth_2/NNNNNN.png  16-bit, round(depth_m * 256), 0 = no data (depth > 255 m -> 0)
 //   sequences/SS/label_2/NNNNNN.png  8-bit single channel, SyntheticLabel
 //   sequences/SS/velodyne/NNNNNN.bin float32 x, y, z, reflectance (velodyne frame), if velodyne

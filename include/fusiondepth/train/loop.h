@@ -6,12 +6,15 @@
 #include <torch/types.h>
 
 #include <functional>
+#include <memory>
 #include <optional>
 #include <string>
 #include <vector>
 
 #include "fusiondepth/data/augment.h"
 #include "fusiondepth/data/dataset.h"
+#include "fusiondepth/data/kitti_odometry.h"
+#include "fusiondepth/data/options.h"
 #include "fusiondepth/train/checkpoint.h"
 #include "fusiondepth/train/options.h"
 
@@ -69,6 +72,16 @@ torch::Device select_device(const std::string& device, int cuda_devices, int loc
 // LOCAL_RANK (distributed_options_from_environment()); evaluation and inference run as one
 // process (local rank 0).
 torch::Device resolve_device(const std::string& device, int local_rank = 0);
+
+// train.val_every > 0 validates on the frames data.val_stride holds out of the training sequences
+// or on data.val_sequences; throws naming the keys when there is neither (the test sequences never
+// validate).
+void check_validation_split(const data::DatasetOptions& data, const TrainOptions& train);
+
+// The validation set of train.val_every (null when it is 0): data.val_sequences, or the frames
+// data.val_stride holds out of data.train_sequences (each of data.cameras).
+std::unique_ptr<data::KittiOdometry> make_validation_set(const data::DatasetOptions& data, const TrainOptions& train,
+                                                         bool require_poses);
 
 // resolve_device() with the launch's LOCAL_RANK (distributed_options_from_environment()): what
 // every trainer trains on.

@@ -32,7 +32,8 @@ struct TrainOptions {
   // Write a checkpoint every N steps (0 = only at the end); keep the newest keep_checkpoints.
   int64_t checkpoint_every = 500;
   int keep_checkpoints = 2;
-  // Validation loss on the test sequences every N steps (0 = never), over val_batches batches.
+  // Validation loss every N steps (0 = never), over val_batches batches, on the frames
+  // data.val_stride holds out of the training sequences (never the test sequences).
   int64_t val_every = 0;
   int val_batches = 4;
   // Stop after this many consecutive steps with a non-finite loss or gradient.
