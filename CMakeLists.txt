@@ -138,9 +138,7 @@ add_executable(fusiondepth_cli
   apps/cmd_make_synthetic.cpp
   apps/cmd_velodyne_to_depth.cpp
   apps/cmd_evaluate.cpp
-  apps/cmd_train_mono.cpp
-  apps/cmd_train_mvs.cpp
-  apps/cmd_train_fusion.cpp
+  apps/cmd_train.cpp
   apps/cmd_infer.cpp
   apps/cmd_export.cpp
 )

@@ -26,9 +26,12 @@ Runner add_export(CLI::App& app) {
   app.add_option("--height", a->height, "Height of the example input traced (default: data.height)");
   app.add_option("--width", a->width, "Width of the example input traced (default: data.width)");
   app.add_option("--set", a->overrides, "Override a config key: key.path=value (repeatable)");
+  auto overwrite = std::make_shared<bool>(false);
+  app.add_flag("--overwrite", *overwrite, "Replace an existing --out file");
   return [=] {
     namespace fs = std::filesystem;
     FD_CHECK_FILE(fs::is_regular_file(a->checkpoint), "checkpoint not found: ", a->checkpoint);
+    refuse_to_overwrite("export", a->out, *overwrite, "a file");
     const auto config_path =
         a->config.empty() ? (fs::path(a->checkpoint).parent_path() / "config.yaml").string() : a->config;
     FD_CHECK_FILE(fs::is_regular_file(config_path), "config not found: ", config_path,

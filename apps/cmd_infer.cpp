@@ -42,6 +42,8 @@ Runner add_infer(CLI::App& app) {
   app.add_option("--ply-stride", a->ply_stride, "fused --ply: every n-th frame into the point cloud")
       ->capture_default_str();
   app.add_option("--set", a->overrides, "Override a config key: key.path=value (repeatable)");
+  auto overwrite = std::make_shared<bool>(false);
+  app.add_flag("--overwrite", *overwrite, "Write into an --out folder that already holds files");
   return [=] {
     namespace fs = std::filesystem;
     const auto config = config::load_config(a->config, a->overrides);
@@ -60,6 +62,7 @@ Runner add_infer(CLI::App& app) {
     o.Check();
     FD_CHECK_ARG(!fs::exists(a->out) || !fs::exists(a->input) || !fs::equivalent(a->input, a->out),
                  "infer: the output folder must differ from the input folder (", a->out, ")");
+    refuse_to_overwrite("infer", a->out, *overwrite, "files");
     data::FrameSourceOptions so;
     so.input = a->input;
     so.calib = a->calib;

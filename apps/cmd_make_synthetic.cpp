@@ -26,6 +26,9 @@ Runner add_make_synthetic(CLI::App& app) {
   app.add_option("--format", options->format, "Layout: kitti | dtu")->capture_default_str();
   app.add_option("--threads", options->threads, "Render threads (0 = all)")->capture_default_str();
   app.add_flag("--no-velodyne", *no_velodyne, "Do not write velodyne scans");
+  app.add_flag("--stereo", options->stereo, "kitti: also render camera 3 into sequences/SS/image_3");
+  auto overwrite = std::make_shared<bool>(false);
+  app.add_flag("--overwrite", *overwrite, "Write over sequences (scans) that already exist under --out");
   app.add_option("--low-texture-grain", options->low_texture_grain,
                  "driving: amplitude of a fine albedo grain on the plain walls and trucks, in [0, 1] (0 = nearly "
                  "uniform, as always)")
@@ -40,6 +43,14 @@ Runner add_make_synthetic(CLI::App& app) {
     options->Check();
     FD_CHECK_ARG(*video >= 0, "make_synthetic --video-fps must be >= 0, got ", *video);
     FD_CHECK_ARG(*video == 0 || options->format == "kitti", "make_synthetic --video-fps needs --format kitti");
+    for (const auto& seq : options->sequences) {
+      if (options->format == "kitti") {
+        refuse_to_overwrite("make_synthetic", data::sequence_dir(*out, seq), *overwrite, "a sequence");
+      } else {
+        refuse_to_overwrite("make_synthetic", *out + "/Rectified/scan" + std::to_string(std::stoi(seq)) + "_train",
+                            *overwrite, "a scan");
+      }
+    }
     data::make_synthetic(*out, *options);
     if (*video > 0) {
       for (const auto& seq : options->sequences) {

@@ -4,11 +4,26 @@
 
 #include <CLI/CLI.hpp>
 
+#include <filesystem>
 #include <functional>
+#include <string>
+
+#include "fusiondepth/core/check.h"
 
 namespace fd::apps {
 
 using Runner = std::function<int()>;
+
+// Nothing a user made is overwritten without --overwrite: refuses (one line naming `path` and
+// the flag) when `path` is a file, or a folder that holds anything, and `overwrite` is false.
+inline void refuse_to_overwrite(const std::string& command, const std::string& path, bool overwrite,
+                                const std::string& what) {
+  namespace fs = std::filesystem;
+  std::error_code ec;
+  if (overwrite || !fs::exists(path, ec)) return;
+  const bool filled = !fs::is_directory(path, ec) || !fs::is_empty(path, ec);
+  FD_CHECK_ARG(!filled, command, ": ", path, " already holds ", what, "; choose another path or pass --overwrite to write over it");
+}
 
 Runner add_make_synthetic(CLI::App& app);
 Runner add_velodyne_to_depth(CLI::App& app);

@@ -36,7 +36,7 @@ threads=$(( $(nproc) / nproc )); [ $threads -ge 1 ] || threads=1
 args=(train_mono --config configs/synthetic/mono.yaml --set "data.root=$out/data" --set data.height=$height
       --set data.width=$width --set data.train_sequences=00 --set data.test_sequences=09 --set data.num_workers=1
       --set train.num_steps=$steps --set train.batch_size=$batch --set train.val_every=0
-      --set train.threads=$threads --set "train.device=$device" --set "train.out_dir=$out/run")
+      --set train.threads=$threads --set "train.device=$device" --set "train.out_dir=$out/run" --overwrite)
 port=$((20000 + RANDOM % 30000))
 case "$launch" in
   env) ;;

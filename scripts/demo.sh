@@ -119,7 +119,7 @@ echo "== evaluation on test sequence 09"
 
 echo "== streaming fused inference on test sequence 09 (every ${infer_stride}th frame): depth, previews, preview video, 3D map"
 "$bin" infer "${fusion[@]}" --mode fused --checkpoint "$out/fusion/last.pt" --input "$data/sequences/09" \
-  --out "$out/infer_09" --set "eval.frame_stride=$infer_stride" --ply --voxel-size 0.1 \
+  --out "$out/infer_09" --overwrite --set "eval.frame_stride=$infer_stride" --ply --voxel-size 0.1 \
   --preview-video "$out/infer_09/previews.avi" --fps 5 > "$out/infer_09.txt"
 cat "$out/infer_09.txt"
 

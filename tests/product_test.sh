@@ -86,23 +86,30 @@ check "video depth matches the sequence's (abs_rel < 0.05)" \
 
 # Bad input to the product commands: exit 1, one line naming the file or option.
 expect_error "fused on a video without calib" "needs intrinsics" infer "${fused[@]}" --mode fused \
-  --input "$seq/image_2.avi" --out "$work/infer_bad"
+  --input "$seq/image_2.avi" --out "$work/infer_bad1"
 expect_error "fused on a video without poses" "needs camera poses" infer "${fused[@]}" --mode fused \
-  --input "$seq/image_2.avi" --calib "$seq/calib.txt" --out "$work/infer_bad"
+  --input "$seq/image_2.avi" --calib "$seq/calib.txt" --out "$work/infer_bad2"
 head -n 3 "$work/data/poses/09.txt" > "$work/short_poses.txt"
 expect_error "poses shorter than the video" "short_poses.txt: 3 poses, but the input has frame 3" infer "${fused[@]}" \
-  --mode fused --input "$seq/image_2.avi" --calib "$seq/calib.txt" --poses "$work/short_poses.txt" --out "$work/infer_bad"
+  --mode fused --input "$seq/image_2.avi" --calib "$seq/calib.txt" --poses "$work/short_poses.txt" --out "$work/infer_bad3"
 printf 'not a video' > "$work/fake.avi"
 expect_error "a text file named .avi" "cannot open the video $work/fake.avi" infer --config "$mono_cfg" \
-  --input "$work/fake.avi" --out "$work/infer_bad"
+  --input "$work/fake.avi" --out "$work/infer_bad4"
 expect_error "an input that is neither folder nor video" "not a video" infer --config "$mono_cfg" \
-  --input "$work/short_poses.txt" --out "$work/infer_bad"
-expect_error "--ply in mono mode" "needs --mode fused" infer --config "$mono_cfg" --input "$seq" --out "$work/infer_bad" --ply
+  --input "$work/short_poses.txt" --out "$work/infer_bad5"
+expect_error "--ply in mono mode" "needs --mode fused" infer --config "$mono_cfg" --input "$seq" --out "$work/infer_bad6" --ply
 expect_error "voxel size 0" "voxel size must be positive" infer "${fused[@]}" --mode fused --input "$seq" \
-  --out "$work/infer_bad" --ply --voxel-size 0
+  --out "$work/infer_bad7" --ply --voxel-size 0
 expect_error "export with the wrong architecture" "$work/mono/last.pt" export --checkpoint "$work/mono/last.pt" \
   --out "$work/x.pt" --set model.depth.num_layers=34
 expect_error "export without a config beside the checkpoint" "config not found" export --checkpoint "$work/mvs/last.pt" \
   --config "$work/none.yaml" --out "$work/x.pt"
+# Nothing a user made is overwritten without --overwrite.
+expect_error "infer into a folder that holds files" "infer: $work/infer_mono already holds files; .*--overwrite" \
+  infer --config "$mono_cfg" --input "$seq/image_2" --out "$work/infer_mono"
+expect_error "export over an existing file" "export: $work/depth_net.pt already holds a file; .*--overwrite" \
+  export --checkpoint "$work/mono/last.pt" --out "$work/depth_net.pt"
+"$bin" export --checkpoint "$work/mono/last.pt" --out "$work/depth_net.pt" --overwrite > /dev/null 2>&1
+check "export --overwrite replaces it" test $? -eq 0
 
 exit $fail

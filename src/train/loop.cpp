@@ -217,6 +217,27 @@ void set_mode(const NamedModules& modules, bool training) {
   for (const auto& m : modules) m.second->train(training);
 }
 
+// The checkpoints a run leaves in `dir` (ckpt_N.pt and last.pt), sorted by name.
+std::vector<fs::path> checkpoints_in(const fs::path& dir) {
+  std::vector<fs::path> found;
+  for (const auto& e : fs::directory_iterator(dir)) {
+    const auto name = e.path().filename().string();
+    if ((name.rfind("ckpt_", 0) == 0 && e.path().extension() == ".pt") || name == "last.pt") {
+      found.push_back(e.path());
+    }
+  }
+  std::sort(found.begin(), found.end());
+  return found;
+}
+
+// "last.pt, ckpt_500.pt" (at most three names, then a count).
+std::string describe_checkpoints(const std::vector<fs::path>& paths) {
+  std::string names;
+  for (size_t i = 0; i < paths.size() && i < 3; ++i) names += (i > 0 ? ", " : "") + paths[i].filename().string();
+  if (paths.size() > 3) names += core::str_cat(" and ", paths.size() - 3, " more");
+  return names;
+}
+
 std::string format_double(double v) {
   char buffer[32];
   std::snprintf(buffer, sizeof(buffer), "%.6g", v);
@@ -285,13 +306,17 @@ TrainResult run_training(TrainLoop& loop) {
       if (e.path().filename().string().find(".tmp") != std::string::npos && e.is_regular_file()) fs::remove(e.path());
     }
   }
-  if (!resuming && main_rank) {
-    // A fresh run: checkpoints of an earlier run in out_dir would mix with this run's.
-    for (const auto& e : fs::directory_iterator(out_dir)) {
-      const auto name = e.path().filename().string();
-      if ((name.rfind("ckpt_", 0) == 0 && e.path().extension() == ".pt") || name == "last.pt") fs::remove(e.path());
-    }
-  }
+  // A fresh run over the checkpoints of an earlier run (days of training, perhaps) starts only when
+  // asked to: all ranks refuse alike, before anything is written.
+  std::vector<fs::path> earlier;
+  if (!resuming && main_rank) earlier = checkpoints_in(out_dir);
+  const bool refuse =
+      dist.all_reduce_sum(torch::tensor(!earlier.empty() && !o.overwrite ? 1 : 0)).item<int>() > 0;
+  FD_CHECK_ARG(!refuse, loop.name, ": ", out_dir.string(), " holds the checkpoints of an earlier run (",
+               describe_checkpoints(earlier), "): continue it with --set train.resume=true, or start afresh "
+               "over it with --overwrite (deletes them)");
+  // A fresh run: checkpoints of an earlier run in out_dir would mix with this run's.
+  for (const auto& path : earlier) fs::remove(path);
   // Each rank augments with its own stream (rank 0's is the single-process one).
   if (loop.rng && dist.rank() > 0) loop.rng->set_state(rank_stream(state.augment_rng, dist.rank()));
   if (resuming) {

@@ -7,6 +7,8 @@
 #include <cstdlib>
 #include <csignal>
 #include <filesystem>
+#include <fstream>
+#include <iterator>
 #include <sstream>
 
 #include "fusiondepth/core/autocast.h"
@@ -332,6 +334,84 @@ TEST(TrainLoop, StopsCleanlyOnSigintAndSigtermAndResumes) {
     EXPECT_EQ(io::read_lines(out + "/log.csv").size(), 7u);
     EXPECT_TRUE(torch::equal(net->linear->weight, reference_net->linear->weight)) << core::signal_name(signal);
   }
+}
+
+// A run that does not resume never deletes the checkpoints of an earlier run in its out_dir: it
+// refuses with one message naming the folder, the files and both choices, before it writes
+// anything. train.overwrite starts afresh over them; train.resume continues them.
+TEST(TrainLoop, RefusesToStartAfreshOverCheckpointsUnlessTold) {
+  const auto dir = temp_dir() + "/run";
+  TinyDataset dataset;
+  auto net = std::make_shared<Net>();
+  TrainLoop loop;
+  loop.name = "safety_test";
+  loop.options.out_dir = dir;
+  loop.options.batch_size = 2;
+  loop.options.num_steps = 4;
+  loop.options.checkpoint_every = 2;
+  loop.num_workers = 0;
+  loop.train_data = &dataset;
+  loop.modules = {{"net", net.get()}};
+  loop.parameters = net->parameters();
+  int calls = 0;
+  loop.step = [&](const data::Batch& batch, bool) {
+    ++calls;
+    StepOutput out;
+    out.loss = net->forward(batch.images[0].view({-1, 1})).pow(2).mean();
+    return out;
+  };
+  EXPECT_EQ(run_training(loop).steps, 4);
+  namespace fs = std::filesystem;
+  ASSERT_TRUE(fs::exists(dir + "/last.pt"));
+  ASSERT_TRUE(fs::exists(dir + "/ckpt_4.pt"));
+  const auto slurp = [](const std::string& path) {
+    std::ifstream in(path, std::ios::binary);
+    return std::string((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  };
+  const auto last_bytes = slurp(dir + "/last.pt");
+  const auto log_before = io::read_lines(dir + "/log.csv");
+
+  calls = 0;
+  const auto msg = error_of([&] { run_training(loop); });
+  EXPECT_NE(msg.find("safety_test: " + dir + " holds the checkpoints of an earlier run (ckpt_2.pt, ckpt_4.pt, last.pt)"),
+            std::string::npos) << msg;
+  EXPECT_NE(msg.find("--set train.resume=true"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("--overwrite"), std::string::npos) << msg;
+  EXPECT_EQ(calls, 0) << "no step before the refusal";
+  EXPECT_EQ(slurp(dir + "/last.pt"), last_bytes);
+  EXPECT_EQ(io::read_lines(dir + "/log.csv"), log_before);
+
+  // Only ckpt_N.pt without last.pt (a resume has nothing to continue from): refused all the same.
+  fs::rename(dir + "/last.pt", dir + "/kept.pt");
+  loop.options.resume = true;
+  EXPECT_NE(error_of([&] { run_training(loop); }).find("(ckpt_2.pt, ckpt_4.pt)"), std::string::npos);
+  fs::rename(dir + "/kept.pt", dir + "/last.pt");
+
+  // Resume continues (nothing left to do); overwrite deletes them and trains afresh.
+  EXPECT_EQ(run_training(loop).steps, 4);
+  EXPECT_EQ(calls, 0);
+  loop.options.resume = false;
+  loop.options.overwrite = true;
+  loop.options.num_steps = 2;
+  loop.options.checkpoint_every = 0;
+  EXPECT_EQ(run_training(loop).steps, 2);
+  EXPECT_EQ(calls, 2);
+  EXPECT_FALSE(fs::exists(dir + "/ckpt_4.pt"));
+  EXPECT_EQ(io::read_lines(dir + "/log.csv").size(), 3u);
+}
+
+// train.val_every validates on data.val_stride's held-out frames; without a split it is refused
+// naming both keys (the test sequences never validate).
+TEST(TrainLoop, ValidationNeedsAHeldOutSplit) {
+  data::DatasetOptions data;
+  TrainOptions train;
+  check_validation_split(data, train);  // no validation: fine
+  train.val_every = 100;
+  const auto msg = error_of([&] { check_validation_split(data, train); });
+  EXPECT_NE(msg.find("train.val_every=100"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("data.val_stride"), std::string::npos) << msg;
+  data.val_stride = 10;
+  check_validation_split(data, train);
 }
 
 TEST(TrainLoop, RejectsATrainingSetSmallerThanOneBatch) {

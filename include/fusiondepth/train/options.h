@@ -25,6 +25,10 @@ struct TrainOptions {
   std::string device = "auto";
   // Resume from out_dir/last.pt when it exists.
   bool resume = false;
+  // A run that does not resume refuses an out_dir holding checkpoints of an earlier run (last.pt,
+  // ckpt_N.pt) unless this is set; then it deletes them and starts afresh. Not a config key: the
+  // command line's --overwrite (a config copied from a run folder must not carry it).
+  bool overwrite = false;
   // The learning rate is multiplied by lr_decay_factor after this fraction of the steps
   // (the paper: 15 of 20 epochs = 0.75).
   double lr_decay_at = 0.75;
