@@ -62,7 +62,7 @@ Runner add_evaluate(CLI::App& app) {
         mean = r.errors.mean;
         frames = r.errors.frames.size();
         median = r.median_scaling;
-        extra = eval::groups_json(r.groups);
+        extra = eval::groups_json(r.groups, r.median_scaling);
         groups = r.groups;
         report = fd::core::str_cat("frames: ", frames, ", skipped (no valid GT): ", r.errors.skipped_no_gt,
                                    ", median scaling: ", median ? "on" : "off", ", ",
@@ -76,18 +76,25 @@ Runner add_evaluate(CLI::App& app) {
         median = r.median_scaling;
         groups = r.groups;
         fused_json = eval::fused_json(r);
+        const std::string fs = fd::core::str_cat(" [", r.fused_scaling(), "]");
+        const std::string ms = fd::core::str_cat(" [", r.mono_scaling(), "]");
         report = fd::core::str_cat(
-            "frames: ", frames, ", median scaling: ", median ? "on" : "off", ", scale alignment: ",
+            "frames: ", frames, ", scaling: fused ", r.fused_scaling(), ", DepthNet alone ", r.mono_scaling(),
+            ", MVSNet metric; scale alignment: ",
             r.aligned ? fd::core::str_cat("on (mean factor ", r.mean_scale, ")") : std::string("off"),
+            r.unaligned_frames > 0
+                ? fd::core::str_cat(" (", r.unaligned_frames, " frames without observations median-scaled instead)")
+                : std::string(),
             ", inlier observations per frame: ", static_cast<int64_t>(r.inliers_per_frame),
             r.gated_per_frame > 0 ? fd::core::str_cat(" (", static_cast<int64_t>(r.gated_per_frame), " more gated by the depth ratio)")
                                   : std::string(),
             ", refined pixels: ",
             100 * r.refined_fraction, "%, ", static_cast<int>(1000 * r.seconds_mvs), " ms MVS + ",
             static_cast<int>(1000 * r.seconds_fusion), " ms fusion per frame\n",
-            eval::table_row(r.mono, "  same DepthNet alone"), "\n", eval::table_row(r.mvs, "  MVSNet alone"), "\n",
-            "on the refined pixels only:\n", eval::table_row(r.fused_refined, "  fused"), "\n",
-            eval::table_row(r.mono_refined, "  DepthNet"), "\n", eval::table_row(r.mvs_refined, "  MVSNet"), "\n",
+            eval::table_row(r.mono, "  same DepthNet alone" + ms), "\n",
+            eval::table_row(r.mvs, "  MVSNet alone [metric]"), "\n", "on the refined pixels only:\n",
+            eval::table_row(r.fused_refined, "  fused" + fs), "\n", eval::table_row(r.mono_refined, "  DepthNet" + ms),
+            "\n", eval::table_row(r.mvs_refined, "  MVSNet [metric]"), "\n",
             "filter inputs (medians over the inlier observations, inverse depth 1/m): prior sigma0 ",
             r.filter_inputs.prior_sigma, " (true error ", r.filter_inputs.prior_error, "), observation tau ",
             r.filter_inputs.tau, " (true error ", r.filter_inputs.observation_error, "), |x - mu0| ",

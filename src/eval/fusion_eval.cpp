@@ -38,6 +38,15 @@ bool FusedEvalOptions::median_scaling() const {
   return eval.median_scaling == "true";
 }
 
+bool FusedEvalOptions::mono_median_scaling() const {
+  if (eval.median_scaling == "auto") return pose_source != "gt";
+  return eval.median_scaling == "true";
+}
+
+const char* scaling_name(bool median_scaling, bool aligned) {
+  return median_scaling ? "median" : aligned ? "mvs_alignment" : "metric";
+}
+
 namespace {
 
 
@@ -61,10 +70,18 @@ FusedEvalResult evaluate_fused(const FusedEvalOptions& o) {
   FusedEvalResult result;
   result.aligned = o.align_scale();
   result.median_scaling = o.median_scaling();
+  result.mono_median_scaling = o.mono_median_scaling();
   DepthErrorOptions metric;
   metric.min_depth = o.eval.min_depth;
   metric.max_depth = o.eval.max_depth;
   metric.median_scaling = result.median_scaling;
+  // The DepthNet alone is scored as `evaluate --mode mono` scores it (PoseNet: median scaling).
+  DepthErrorOptions mono_metric = metric;
+  mono_metric.median_scaling = result.mono_median_scaling;
+  // Up-to-scale depth aligned to the MVS depths: a frame without any observation has no scale
+  // and is median-scaled instead (counted); with metric (GT) poses it stays as it is.
+  const bool fallback_to_median = result.aligned && o.pose_source != "gt";
+  std::vector<FrameErrors> mono_frames;
   if (!o.out_dir.empty()) io::create_directories(o.out_dir);
   ErrorAccumulator fused_acc, mono_acc, mvs_acc, fused_ref, mono_ref, mvs_ref;
   GroupAccumulator groups, mono_groups;
@@ -92,11 +109,17 @@ FusedEvalResult evaluate_fused(const FusedEvalOptions& o) {
     const auto mono = to_gt_size(pass.mono_depth, gt);
     const auto mvs = to_gt_size(pass.mvs_depth, gt);
     const std::string name = batch.sequences[0] + "_" + data::frame_name(batch.frames[0]);
-    FrameErrors frame{name, compute_depth_errors(fused, gt, metric)};
+    DepthErrorOptions fused_metric = metric;
+    if (fallback_to_median && !fr.aligned[0].item<bool>()) {
+      fused_metric.median_scaling = true;
+      ++result.unaligned_frames;
+    }
+    FrameErrors frame{name, compute_depth_errors(fused, gt, fused_metric)};
     fused_acc.add(frame.errors);
     result.fused.frames.push_back(frame);
-    const auto mono_errors = compute_depth_errors(mono, gt, metric);
+    const auto mono_errors = compute_depth_errors(mono, gt, mono_metric);
     mono_acc.add(mono_errors);
+    mono_frames.push_back({name, mono_errors});
     DepthErrorOptions mvs_metric = metric;
     mvs_metric.median_scaling = false;  // the MVSNet has metric poses
     mvs_acc.add(compute_depth_errors(mvs, gt, mvs_metric));
@@ -142,8 +165,8 @@ FusedEvalResult evaluate_fused(const FusedEvalOptions& o) {
     // Uncertainty as a relative depth spread: sigma(1/d) / (1/d).
     const auto u_before = resize_nearest((fr.prior_sigma * fr.prior_depth).cpu(), gt.size(0), gt.size(1));
     const auto u_after = resize_nearest((fr.sigma * fr.depth).cpu(), gt.size(0), gt.size(1));
-    before.add(sparsification(mono, gt, u_before, metric));
-    after.add(sparsification(fused, gt, u_after, metric));
+    before.add(sparsification(mono, gt, u_before, mono_metric));
+    after.add(sparsification(fused, gt, u_after, fused_metric));
     const auto label_path = (fs::path(data::sequence_dir(o.data.root, batch.sequences[0])) / "label_2" /
                              (data::frame_name(batch.frames[0]) + ".png")).string();
     if (fs::exists(label_path)) {
@@ -207,6 +230,7 @@ FusedEvalResult evaluate_fused(const FusedEvalOptions& o) {
   result.seconds_fusion = fuser.seconds_fusion / n;
   if (!o.out_dir.empty()) {
     write_frame_csv((fs::path(o.out_dir) / "frames.csv").string(), result.fused.frames);
+    write_frame_csv((fs::path(o.out_dir) / "frames_mono.csv").string(), mono_frames);
     for (const char* m : {"abs_rel", "rmse", "one_minus_a1"}) {
       write_sparsification_plot((fs::path(o.out_dir) / (std::string("sparsification_") + m + ".png")).string(),
                                 {{"before", &result.before}, {"after", &result.after}}, m);
@@ -218,10 +242,11 @@ FusedEvalResult evaluate_fused(const FusedEvalOptions& o) {
 std::string fused_json(const FusedEvalResult& r) {
   const auto frames = static_cast<int64_t>(r.fused.frames.size());
   const std::string extra = core::str_cat(
-      "\"inliers_per_frame\":", r.inliers_per_frame, ",\"gated_per_frame\":", r.gated_per_frame,
+      "\"unaligned_frames\":", r.unaligned_frames, ",\"inliers_per_frame\":", r.inliers_per_frame, ",\"gated_per_frame\":", r.gated_per_frame,
       ",\"refined_fraction\":", r.refined_fraction,
-      ",\"on_refined\":{\"fused\":", errors_json(r.fused_refined, frames, false), ",\"mono\":",
-      errors_json(r.mono_refined, frames, false), ",\"mvs\":", errors_json(r.mvs_refined, frames, false), "}",
+      ",\"on_refined\":{\"fused\":", errors_json(r.fused_refined, frames, r.median_scaling, "", r.fused_scaling()),
+      ",\"mono\":", errors_json(r.mono_refined, frames, r.mono_median_scaling),
+      ",\"mvs\":", errors_json(r.mvs_refined, frames, false), "}",
       ",\"filter_inputs\":{\"prior_sigma\":", r.filter_inputs.prior_sigma, ",\"tau\":", r.filter_inputs.tau,
       ",\"innovation\":", r.filter_inputs.innovation, ",\"prior_error\":", r.filter_inputs.prior_error,
       ",\"observation_error\":", r.filter_inputs.observation_error,
@@ -229,14 +254,15 @@ std::string fused_json(const FusedEvalResult& r) {
       ",\"observation_error_rms\":", r.filter_inputs.observation_error_rms,
       ",\"outside_outlier_range\":", r.filter_inputs.outside_outlier_range, "}",
       ",\"scale_aligned\":", r.aligned ? "true" : "false", ",\"mean_scale\":", r.mean_scale,
-      ",\"mono\":", errors_json(r.mono, frames, r.median_scaling),
-      ",\"mvs\":", errors_json(r.mvs, frames, false), ",", groups_json(r.groups),
-      ",\"mono_groups\"", groups_json(r.mono_groups).substr(std::string("\"groups\"").size()),
+      ",\"mono\":", errors_json(r.mono, frames, r.mono_median_scaling),
+      ",\"mvs\":", errors_json(r.mvs, frames, false), ",", groups_json(r.groups, r.median_scaling, r.fused_scaling()),
+      ",\"mono_groups\"",
+      groups_json(r.mono_groups, r.mono_median_scaling).substr(std::string("\"groups\"").size()),
       ",\"ause_before\":", metric_values_json(r.before.ause), ",\"ause_after\":", metric_values_json(r.after.ause),
       ",\"sparsification\":{\"before\":", sparsification_json(r.before), ",\"after\":", sparsification_json(r.after),
       "},\"seconds_per_frame\":{\"mono\":", r.seconds_mono, ",\"mvs\":", r.seconds_mvs, ",\"fusion\":",
       r.seconds_fusion, "}");
-  return errors_json(r.fused.mean, frames, r.median_scaling, extra);
+  return errors_json(r.fused.mean, frames, r.median_scaling, extra, r.fused_scaling());
 }
 
 int64_t infer_fused(const std::string& out_dir, const FusedInferOptions& options) {

@@ -33,11 +33,11 @@ GroupErrors GroupAccumulator::mean() const {
   return out;
 }
 
-std::string groups_json(const GroupErrors& groups) {
+std::string groups_json(const GroupErrors& groups, bool median_scaling, const char* scaling) {
   std::string out = "\"groups\":{";
   bool first = true;
   for (const auto& [name, e] : groups) {
-    out += (first ? "\"" : ",\"") + name + "\":" + errors_json(e, 0, false);
+    out += (first ? "\"" : ",\"") + name + "\":" + errors_json(e, 0, median_scaling, "", scaling);
     first = false;
   }
   return out + "}";

@@ -102,13 +102,14 @@ std::string table_row(const DepthErrors& e, const std::string& label) {
 }
 
 std::string errors_json(const DepthErrors& e, int64_t frames, bool median_scaling,
-                        const std::string& extra_fields) {
+                        const std::string& extra_fields, const char* scaling) {
   char buffer[512];
   std::snprintf(buffer, sizeof(buffer),
                 "{\"abs_rel\":%.9g,\"sq_rel\":%.9g,\"rmse\":%.9g,\"rmse_log\":%.9g,\"a1\":%.9g,"
-                "\"a2\":%.9g,\"a3\":%.9g,\"frames\":%lld,\"median_scaling\":%s",
+                "\"a2\":%.9g,\"a3\":%.9g,\"frames\":%lld,\"median_scaling\":%s,\"scaling\":\"%s\"",
                 e.abs_rel, e.sq_rel, e.rmse, e.rmse_log, e.a1, e.a2, e.a3,
-                static_cast<long long>(frames), median_scaling ? "true" : "false");
+                static_cast<long long>(frames), median_scaling ? "true" : "false",
+                scaling != nullptr ? scaling : median_scaling ? "median" : "metric");
   std::string out = buffer;
   if (!extra_fields.empty()) out += "," + extra_fields;
   return out + "}";

@@ -182,7 +182,7 @@ std::string mvs_json_fields(const MvsEvalResult& r, bool median_scaling) {
   gu += "}";
   return core::str_cat("\"coverage\":", r.coverage, ",\"confident\":", errors_json(r.confident, frames, median_scaling),
                        ",\"confident_entropy\":", errors_json(r.confident_entropy, frames, median_scaling), ",",
-                       groups_json(r.groups), ",\"group_uncertainty\":", gu, ",\"ause\":", metric_values_json(r.sparsification.ause),
+                       groups_json(r.groups, median_scaling), ",\"group_uncertainty\":", gu, ",\"ause\":", metric_values_json(r.sparsification.ause),
                        ",\"ause_entropy\":", metric_values_json(r.sparsification_entropy.ause),
                        ",\"sparsification_skipped\":", r.sparsification_skipped, ",\"sparsification\":{\"uncertainty\":",
                        sparsification_json(r.sparsification), ",\"entropy\":",

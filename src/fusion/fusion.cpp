@@ -135,6 +135,7 @@ FusionResult fuse(const torch::Tensor& mono_depth, const torch::Tensor& mono_inv
   const int64_t b = mono_depth.size(0);
   FusionResult r;
   r.scale = torch::ones({b}, mono_depth.options());
+  r.aligned = torch::zeros({b}, torch::kBool);
   if (align_scale) {
     // Per image: median of D_mvs / D_mono = (1/x) / D_mono over every observation.
     for (int64_t i = 0; i < b; ++i) {
@@ -150,6 +151,7 @@ FusionResult fuse(const torch::Tensor& mono_depth, const torch::Tensor& mono_inv
       const double med = n % 2 ? all[n / 2].item<double>()
                                : 0.5 * (all[n / 2 - 1].item<double>() + all[n / 2].item<double>());
       r.scale[i] = med;
+      r.aligned[i] = true;
     }
   }
   const auto s = r.scale.view({b, 1, 1, 1});

@@ -380,7 +380,15 @@ TEST(Fusion, AlignsScaleAndRefinesTowardsObservations) {
   const auto mono = truth * 2.5;  // up to scale
   const auto r = fuse(mono, torch::full_like(mono, 0.004), {o, o}, DepthFilterOptions(), /*align_scale=*/true);
   EXPECT_NEAR(r.scale.item<double>(), 0.4, 1e-5);
+  EXPECT_TRUE(r.aligned.item<bool>());
   EXPECT_NEAR(r.prior_depth.mean().item<double>(), 10.0, 1e-3);
+  // An image without any observation keeps scale 1 and says it was not aligned.
+  Observation none = o;
+  none.valid = torch::zeros_like(o.valid);
+  const auto unaligned = fuse(mono, torch::full_like(mono, 0.004), {none}, DepthFilterOptions(), true);
+  EXPECT_EQ(unaligned.scale.item<double>(), 1.0);
+  EXPECT_FALSE(unaligned.aligned.item<bool>());
+  EXPECT_FALSE(fuse(mono, torch::full_like(mono, 0.004), {o}, DepthFilterOptions(), false).aligned.item<bool>());
   EXPECT_EQ(r.inliers, (std::vector<int64_t>{h * w - w, h * w - w}));
   EXPECT_EQ(r.refined.sum().item<int64_t>(), h * w - w);
   // Two exact observations with tau = 1e-3 against a prior sigma of 0.01: the narrow outlier

@@ -32,8 +32,16 @@ struct FusedEvalOptions {
   int previews = 4;
 
   bool align_scale() const;
+  // The fused depth's per-image median scaling (auto: PoseNet poses without scale alignment).
   bool median_scaling() const;
+  // The DepthNet-alone rows' (auto: PoseNet poses), as `evaluate --mode mono` scores them.
+  bool mono_median_scaling() const;
 };
+
+// How a row's depth was scaled before scoring: "median" (per-image median scaling to the GT),
+// "mvs_alignment" (the DepthNet's depth scaled by median(D_mvs / D_mono) before the filter) or
+// "metric" (as predicted, metric poses).
+const char* scaling_name(bool median_scaling, bool aligned);
 
 struct FusedEvalResult {
   EvaluationResult fused;         // refined depth 1/mu
@@ -62,13 +70,20 @@ struct FusedEvalResult {
   double refined_fraction = 0;    // fraction of pixels with at least one inlier observation
   double mean_scale = 1;          // mean scale-alignment factor (1 without alignment)
   bool aligned = false;
-  bool median_scaling = false;
+  bool median_scaling = false;        // of the fused rows
+  bool mono_median_scaling = false;   // of the DepthNet-alone rows (mono, mono_refined, mono_groups, before)
+  // Frames whose up-to-scale (PoseNet) depth had no observation to align it to: their fused depth
+  // is median-scaled instead.
+  int64_t unaligned_frames = 0;
+  const char* fused_scaling() const { return scaling_name(median_scaling, aligned); }
+  const char* mono_scaling() const { return scaling_name(mono_median_scaling, false); }
   double seconds_mvs = 0, seconds_fusion = 0, seconds_mono = 0;  // per frame
 };
 
 FusedEvalResult evaluate_fused(const FusedEvalOptions& options);
 
-// JSON of a fused evaluation: errors_json of the fused depth plus "inliers_per_frame", "gated_per_frame",
+// JSON of a fused evaluation: errors_json of the fused depth plus "scaling" (scaling_name; also in
+// every row below), "unaligned_frames", "inliers_per_frame", "gated_per_frame",
 // "refined_fraction", "on_refined": {"fused","mono","mvs"}, "filter_inputs": {"prior_sigma",
 // "tau","innovation","prior_error","observation_error" (medians),"prior_error_rms","observation_error_rms","outside_outlier_range"}, "scale_aligned", "mean_scale", "mono", "mvs", "groups", "mono_groups",
 // "ause_before", "ause_after", "sparsification": {"before":..,"after":..}, "seconds_per_frame".

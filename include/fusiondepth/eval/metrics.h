@@ -46,9 +46,10 @@ std::string table_header();
 std::string table_row(const DepthErrors& errors, const std::string& label = "");
 
 // {"abs_rel":..,"sq_rel":..,"rmse":..,"rmse_log":..,"a1":..,"a2":..,"a3":..,"frames":N,
-//  "median_scaling":bool} followed by `extra_fields` (already formatted "\"k\":v" pairs,
-//  comma-separated) when given.
+//  "median_scaling":bool,"scaling":S} followed by `extra_fields` (already formatted "\"k\":v"
+//  pairs, comma-separated) when given. S says how the depth was scaled: `scaling` when given
+//  ("mvs_alignment"), else "median" or "metric".
 std::string errors_json(const DepthErrors& errors, int64_t frames, bool median_scaling,
-                        const std::string& extra_fields = "");
+                        const std::string& extra_fields = "", const char* scaling = nullptr);
 
 }  // namespace fd::eval

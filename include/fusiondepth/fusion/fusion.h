@@ -64,6 +64,7 @@ struct FusionResult {
   torch::Tensor num_updates;  // [B,1,H,W] int64: observations the filter took
   torch::Tensor refined;      // [B,1,H,W] bool: num_updates > 0
   torch::Tensor scale;        // [B] factor applied to the monocular depth (1 without alignment)
+  torch::Tensor aligned;      // [B] bool: the scale came from observations (false: 1, none had any)
   std::vector<torch::Tensor> used;  // per view set: [B,1,H,W] bool, the observations the filter
                                     // was given (consistent and inside the ratio gate)
   std::vector<int64_t> inliers;  // per view set: observations given to the filter over the batch
