@@ -2,7 +2,6 @@
 
 #include <caffe2/serialize/inline_container.h>
 #include <caffe2/serialize/read_adapter_interface.h>
-#include <torch/serialize.h>
 #include <torch/torch.h>
 
 #include <cstring>
@@ -405,33 +404,17 @@ std::map<std::string, torch::Tensor> read_pickled_dict(const std::vector<char>& 
 
 std::map<std::string, torch::Tensor> read_state_dict(const std::vector<char>& bytes, const std::string& path) {
   FD_CHECK_FILE(!bytes.empty(), path, ": the weights file is empty");
-  std::string error;
-  try {
-    const c10::IValue value = torch::pickle_load(bytes);
-    FD_CHECK_FILE(value.isGenericDict(), path, ": not a state_dict (expected a dict of tensors, got ",
-                  value.tagKind(), ")");
-    std::map<std::string, torch::Tensor> out;
-    for (const auto& entry : value.toGenericDict()) {
-      if (entry.key().isString() && entry.value().isTensor()) {
-        out[entry.key().toStringRef()] = entry.value().toTensor();
-      }
-    }
-    return out;
-  } catch (const core::FileError&) {
-    throw;
-  } catch (const std::exception& e) {
-    error = core::first_line(e.what());
-  }
-  // torch::pickle_load failed: Python's OrderedDict state_dicts land here.
+  // Not torch::pickle_load: LibTorch 1.13's reads past the end of the buffer on a malformed zip
+  // (its VectorReader copies whatever length miniz asks for; found by fuzzing), and it cannot
+  // read Python's OrderedDict. This reader goes through a bounded adapter.
   try {
     return read_pickled_dict(bytes);
   } catch (const std::exception& e) {
-    const std::string reason = core::first_line(e.what());
     FD_CHECK_FILE(false, path,
                   ": cannot read a state_dict (expected a zip file written by Python's "
-                  "torch.save(model.state_dict(), path), PyTorch >= 1.6, or by "
-                  "save_resnet_weights): ",
-                  reason, reason == error ? "" : " (torch::pickle_load: " + error + ")");
+                  "torch.save(model.state_dict(), path), PyTorch >= 1.6, or by torch::pickle_save of a dict "
+                  "of tensors): ",
+                  core::first_line(e.what()));
   }
   return {};
 }
