@@ -16,7 +16,8 @@ PACKAGES=(
   libgtest-dev libgmock-dev libbenchmark-dev
   clang libclang-rt-14-dev   # scripts/fuzz.sh: libFuzzer, ASan, UBSan
   python3-torch         # torchrun launches (dist test), torch.jit.load of exports (product test)
-  python3-torchvision   # the ImageNet weights' file format (weights reader test)
+  python3-torchvision   # the ImageNet weights' file format (KITTI dry run, weights reader test)
+  unzip                 # the KITTI dry run unpacks its zips as docs/kitti.md says
   openmpi-bin           # mpirun launches (dist test)
 )
 

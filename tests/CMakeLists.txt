@@ -55,8 +55,13 @@ add_test(NAME cli.faults
 add_test(NAME cli.product
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/product_test.sh $<TARGET_FILE:fusiondepth_cli>
                  ${CMAKE_CURRENT_BINARY_DIR}/product_work ${PROJECT_SOURCE_DIR})
+# The KITTI recipe of docs/kitti.md run verbatim on a tiny benchmark in KITTI's layout (PoseNet
+# through fusion, the scaling of every row, out_dir safety).
+add_test(NAME cli.kitti_dry_run
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/kitti_dry_run_test.sh $<TARGET_FILE:fusiondepth_cli>
+                 ${CMAKE_CURRENT_BINARY_DIR}/kitti_work ${PROJECT_SOURCE_DIR})
 # COST: start these first, they are the longest.
-set_tests_properties(cli.bad_input cli.faults cli.product PROPERTIES TIMEOUT 600 COST 1000)
+set_tests_properties(cli.bad_input cli.faults cli.product cli.kitti_dry_run PROPERTIES TIMEOUT 600 COST 1000)
 set_tests_properties(cli.product PROPERTIES FIXTURES_SETUP product_models)
 
 # Library use: examples/fuse_three_frames finds the package from the install tree and the build

@@ -5,11 +5,15 @@
 # The observation cache holds ~6 MB per training frame at 192x640 (~210 GB for 00-08): set
 # fusion.cache_observations=false to recompute them every step, as the paper's online training.
 data:
-  root: data/kitti_odometry
+  root: data/kitti_odometry/dataset   # where KITTI's odometry zips unpack (dataset/sequences, dataset/poses)
   height: 192
   width: 640
-  train_sequences: ["00", "01", "02", "03", "04", "05", "06", "07", "08"]
-  test_sequences: ["09", "10"]
+  # 00-08 without 03 (no raw data, so no GT depth), both colour cameras: 39,152 samples with
+  # t-2..t+2, of which val_stride 10 holds out 3,904 and leaves 35,248 for training.
+  train_sequences: ["00", "01", "02", "04", "05", "06", "07", "08"]
+  cameras: [2, 3]
+  val_stride: 10
+  test_sequences: ["09", "10"]   # camera 2: 2,792 frames (the paper: 2,778)
   frame_ids: [0, -1, 1, -2, 2]
   intrinsics: calib
   num_workers: 8
@@ -70,6 +74,8 @@ fusion:
     disagreement_weight: 0.0         # the filter's posterior std, as in the paper (synthetic: 0.25)
 train:
   out_dir: runs/kitti/fusion
+  # Per process: the global batch is batch_size x processes (12 on 4 GPUs: 3 each). 5 epochs
+  # of 35,248 samples at a global batch of 12 = 14,685 steps (the paper gives no stage-2 length).
   batch_size: 12
   epochs: 5
   num_steps: 0

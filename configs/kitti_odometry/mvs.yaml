@@ -1,13 +1,17 @@
 # Stage 1 (multi-view) with the paper's settings: self-supervised Cascade MVSNet on KITTI odometry
 # 00-08 (GT poses), 192x640, frames {t-1, t, t+1}, [48, 32, 8] hypotheses, ratios [4, 2, 1];
 # "both models for 20 epochs with a batch size of 12", Adam lr 1e-4 -> 1e-5 after 15 epochs
-# (batch_size is per process: on 4 GPUs, --set train.batch_size=3 gives the paper's 12).
 data:
-  root: data/kitti_odometry
+  root: data/kitti_odometry/dataset   # where KITTI's odometry zips unpack (dataset/sequences, dataset/poses)
   height: 192
   width: 640
-  train_sequences: ["00", "01", "02", "03", "04", "05", "06", "07", "08"]
-  test_sequences: ["09", "10"]
+  # 00-08 without 03 (no raw data, so no GT depth), both colour cameras: 39,184 samples with
+  # t-1 and t+1, of which val_stride 10 holds out 3,920 (validation) and leaves 35,264 for
+  # training (the paper: 35,186 and 3,912).
+  train_sequences: ["00", "01", "02", "04", "05", "06", "07", "08"]
+  cameras: [2, 3]
+  val_stride: 10
+  test_sequences: ["09", "10"]   # camera 2: 2,792 frames (the paper: 2,778)
   frame_ids: [0, -1, 1]
   num_workers: 8
 model:
@@ -26,6 +30,9 @@ loss:
   mvs_smoothness: 0.001
 train:
   out_dir: runs/kitti/mvs
+  # Per process: the global batch is batch_size x processes (the paper's 12 on 4 GPUs: 3 each).
+  # 20 epochs of 35,264 samples at a global batch of 12 = 58,760 steps (the LR drops after 15
+  # epochs, lr_decay_at 0.75). The paper also quotes 1e5 pretraining iterations: num_steps=100000.
   batch_size: 12
   epochs: 20
   num_steps: 0
@@ -33,6 +40,7 @@ train:
   lr_decay_at: 0.75
   lr_decay_factor: 0.1
   checkpoint_every: 2000
+  val_every: 2000         # the photometric loss on the held-out frames (data.val_stride)
   seed: 0
   device: auto
 eval:
