@@ -1,4 +1,4 @@
-# Stage 2 (online fusion retraining, paper eq. 12) and test-time fusion on the synthetic driving
+# Stage 2 (online fusion retraining, paper eq. 11) and test-time fusion on the synthetic driving
 # dataset, CPU sized. Starts from stage 1's DepthNet (configs/synthetic/mono.yaml) and the frozen
 # self-supervised MVSNet (configs/synthetic/mvs.yaml); model sections must match those configs.
 data:
@@ -59,7 +59,7 @@ fusion:
     a0: 10.0
     b0: 10.0
     min_inv_depth: 0.000001
-    outlier_range_sigmas: 20.0       # paper eq. 11: 1 (mu0 +- sigma0); with 1 the uniform term
+    outlier_range_sigmas: 20.0       # paper eq. 10: 1 (mu0 +- sigma0); with 1 the uniform term
                                      # calls most observations outliers (58 % fall outside it);
                                      # 5 -> 20: fused Abs Rel 0.298 -> 0.290 (sequence 01)
     min_sigma: 0.1                   # floor of the prior's inverse-depth std (1/m): the head's

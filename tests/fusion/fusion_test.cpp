@@ -114,7 +114,7 @@ TEST(DepthFilter, VarianceUpdateIsTheExactPosteriorVarianceNotPaperEq10) {
   const auto paper = scalar_update(s, x, tau2, false);
   EXPECT_NEAR(svo.mu, mean, 1e-7);
   EXPECT_NEAR(svo.sigma2, var, 1e-3 * var);
-  EXPECT_GT(std::abs(paper.sigma2 - var), 0.05 * var);  // eq. 10 as printed is off
+  EXPECT_GT(std::abs(paper.sigma2 - var), 0.05 * var);  // eq. 9 as printed is off
   // And the tensor filter gives the exact one.
   auto t = state_of({s});
   update_depth_filter(t, torch::full_like(t.mu, x), torch::full_like(t.mu, tau2), torch::ones_like(t.mu, torch::kBool));
@@ -392,7 +392,7 @@ TEST(Fusion, AlignsScaleAndRefinesTowardsObservations) {
   EXPECT_EQ(r.inliers, (std::vector<int64_t>{h * w - w, h * w - w}));
   EXPECT_EQ(r.refined.sum().item<int64_t>(), h * w - w);
   // Two exact observations with tau = 1e-3 against a prior sigma of 0.01: the narrow outlier
-  // range of eq. 11 (mu0 +- sigma0) keeps C2 large, so sigma shrinks by less than 2x here.
+  // range of eq. 10 (mu0 +- sigma0) keeps C2 large, so sigma shrinks by less than 2x here.
   EXPECT_TRUE((r.sigma.masked_select(r.refined) < 0.008).all().item<bool>());
   EXPECT_TRUE(((r.depth - 10).abs().masked_select(r.refined) < 1e-3).all().item<bool>());
   EXPECT_NEAR(r.sigma[0][0][0][0].item<double>(), 0.004 / 0.4, 1e-6);  // the prior, rescaled

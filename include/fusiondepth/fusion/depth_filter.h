@@ -1,4 +1,4 @@
-// The per-pixel Bayesian depth filter of FusionDepth (paper eqs. 8-11; Vogiatzis & Hernandez 2011,
+// The per-pixel Bayesian depth filter of FusionDepth (paper eqs. 7-10; Vogiatzis & Hernandez 2011,
 // SVO): a Gaussian N(mu, sigma2) on inverse depth times a Beta(a, b) on the inlier ratio, with
 // outliers uniform on [z_min, z_max]. Vectorised over [B,1,H,W] tensors.
 #pragma once
@@ -16,7 +16,7 @@ struct DepthFilterState {
   torch::Tensor z_min, z_max;  // [B,1,H,W] range of the uniform outlier density (inverse depth)
 };
 
-// Paper eq. 11 from the DepthNet: mu0 = 1/depth, sigma0 = max(inv_depth_std, min_sigma),
+// Paper eq. 10 from the DepthNet: mu0 = 1/depth, sigma0 = max(inv_depth_std, min_sigma),
 // z_max = mu0 + k sigma0, z_min = max(mu0 - k sigma0, min_inv_depth) (k = outlier_range_sigmas),
 // a = a0, b = b0. depth [B,1,H,W] metres (> 0), inv_depth_std the same shape (1/m).
 DepthFilterState init_depth_filter(const torch::Tensor& depth, const torch::Tensor& inv_depth_std,
@@ -28,7 +28,7 @@ DepthFilterState init_depth_filter(const torch::Tensor& depth, const torch::Tens
 //   mu' = C1 m + C2 mu, sigma2' = C1 (s2 + m^2) + C2 (sigma2 + mu^2) - mu'^2,
 //   a', b' from the first two moments f, e of the inlier ratio.
 // The variance subtracts the *new* mean mu'^2 (SVO's code, exact moment matching of the
-// two-component posterior); the paper's eq. 10 prints mu_{t-1}^2, a typo. Pixels whose update is
+// two-component posterior); the paper's eq. 9 prints mu_{t-1}^2, a typo. Pixels whose update is
 // not finite (or gives sigma2' <= 0, a' <= 0 or b' <= 0) keep their state.
 // Returns the mask [B,1,H,W] of the pixels updated.
 torch::Tensor update_depth_filter_masked(DepthFilterState& state, const torch::Tensor& x,

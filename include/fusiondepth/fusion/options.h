@@ -26,10 +26,10 @@ struct DepthFilterOptions {
   // Beta prior on the inlier ratio (SVO: a = b = 10).
   double a0 = 10.0;
   double b0 = 10.0;
-  // Lower bound of the outlier range z_min (inverse depth, 1/m; paper eq. 11: 1e-6).
+  // Lower bound of the outlier range z_min (inverse depth, 1/m; paper eq. 10: 1e-6).
   double min_inv_depth = 1e-6;
   // Half-width of the uniform outlier range in prior standard deviations: z_max = mu0 + k sigma0,
-  // z_min = max(mu0 - k sigma0, min_inv_depth) (paper eq. 11: k = 1).
+  // z_min = max(mu0 - k sigma0, min_inv_depth) (paper eq. 10: k = 1).
   double outlier_range_sigmas = 1.0;
   // Smallest prior standard deviation (inverse depth, 1/m): keeps a collapsed head from freezing
   // the prior.
@@ -66,7 +66,7 @@ struct FusionOptions {
   std::string align_scale = "auto";
   // Most MVSNet runs per forward (one run = one reference view with its sources for one frame).
   int mvs_batch = 12;
-  // train_fusion: weight of the NLL term (paper eq. 12: 1).
+  // train_fusion: weight of the NLL term (paper eq. 11: 1).
   double nll_weight = 1.0;
   // train_fusion: where the filter's prior (mu0, sigma0) comes from. "pretrained": the stage-1
   // DepthNet, frozen, so the fused target D^r of a frame stays fixed while the network learns;

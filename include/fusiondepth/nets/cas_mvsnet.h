@@ -1,8 +1,8 @@
-// Cascade MVSNet (Gu et al., CVPR 2020) with FusionDepth's entropy uncertainty (paper eqs. 4-6):
+// Cascade MVSNet (Gu et al., CVPR 2020) with FusionDepth's entropy uncertainty (paper eqs. 5-6):
 // a 3-stage coarse-to-fine cost volume at 1/4, 1/2 and full resolution. Each stage warps the
 // source features onto fronto-parallel hypothesis planes of the reference camera, aggregates them
 // with the variance over views, regularises with a 3D U-Net, and takes the softmax over the
-// hypotheses; depth = sum_j p_j d_j (eq. 4) and U = f_u(-sum_j p_j log p_j) (eq. 5).
+// hypotheses; depth = sum_j p_j d_j (eq. 5) and U = f_u(-sum_j p_j log p_j) (eq. 5).
 #pragma once
 
 #include <torch/nn.h>
@@ -19,7 +19,7 @@ namespace fd::nets {
 
 // One stage of the cascade; h, w the stage's resolution, D its number of hypotheses.
 struct MvsStageOutput {
-  torch::Tensor depth;        // [B,1,h,w] metres: expectation over the hypotheses (eq. 4)
+  torch::Tensor depth;        // [B,1,h,w] metres: expectation over the hypotheses (eq. 5)
   torch::Tensor log_var;      // [B,1,h,w] log-variance f_u(entropy) (eq. 5); undefined without
                               // uncertainty heads
   torch::Tensor entropy;      // [B,1,h,w] entropy of the probability volume (nats)

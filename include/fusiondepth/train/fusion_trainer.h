@@ -1,4 +1,4 @@
-// Stage 2 (paper Sec. "Loss Function", eq. 12): online fusion retraining. The DepthNet starts
+// Stage 2 (paper Sec. "Loss Function", eq. 11): online fusion retraining. The DepthNet starts
 // from its pretrained weights; the MVSNet is frozen. For every batch the fusion runs without
 // gradients (MVS observations of the view sets -> consistency check -> Bayesian filter started
 // from the frozen stage-1 DepthNet's depth and uncertainty, fusion.training_prior), and the
