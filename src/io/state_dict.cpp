@@ -72,6 +72,22 @@ std::vector<int64_t> int_tuple(const PyRef& value, const char* what) {
   return out;
 }
 
+// A view (size, stride, offset) must lie inside its storage of `numel` elements (overflow-safe).
+void check_view(const std::vector<int64_t>& size, const std::vector<int64_t>& stride, int64_t offset, int64_t numel) {
+  FD_CHECK(size.size() == stride.size(), "malformed tensor (", size.size(), " sizes, ", stride.size(), " strides)");
+  FD_CHECK(offset >= 0, "malformed tensor (negative storage offset)");
+  int64_t last = offset;  // the highest element the view reaches
+  for (size_t i = 0; i < size.size(); ++i) {
+    FD_CHECK(size[i] >= 0 && stride[i] >= 0, "malformed tensor (negative size or stride)");
+    if (size[i] == 0) return;  // an empty view reads nothing
+    int64_t reach = 0;
+    FD_CHECK(!__builtin_mul_overflow(size[i] - 1, stride[i], &reach) && !__builtin_add_overflow(last, reach, &last),
+             "malformed tensor (its view overflows)");
+  }
+  FD_CHECK(last < numel, "malformed tensor (a view of ",
+           size.size(), " dims reaches element ", last, " of a storage of ", numel, ")");
+}
+
 class StateDictUnpickler {
  public:
   // load_storage(key, dtype, numel) returns the storage record `key` as a 1-D tensor.
@@ -332,10 +348,12 @@ class StateDictUnpickler {
                    args->items[0]->kind == PyValue::Kind::kTensor &&
                    args->items[1]->kind == PyValue::Kind::kInt,
                "malformed ", name, " arguments");
+      const auto size = int_tuple(args->items[2], "size");
+      const auto stride = int_tuple(args->items[3], "stride");
+      const int64_t offset = args->items[1]->int_value;
+      check_view(size, stride, offset, args->items[0]->tensor.numel());
       auto value = make_value(PyValue::Kind::kTensor);
-      value->tensor = args->items[0]->tensor.as_strided(int_tuple(args->items[2], "size"),
-                                                        int_tuple(args->items[3], "stride"),
-                                                        args->items[1]->int_value);
+      value->tensor = args->items[0]->tensor.as_strided(size, stride, offset);
       return value;
     }
     if ((module == "torch._utils" && name == "_rebuild_parameter") ||
@@ -376,14 +394,18 @@ std::map<std::string, torch::Tensor> read_pickled_dict(const std::vector<char>& 
   caffe2::serialize::PyTorchStreamReader reader(std::make_shared<BytesReadAdapter>(bytes));
   FD_CHECK(reader.hasRecord("data.pkl"), "no data.pkl in the archive");
   auto [pickle, pickle_size] = reader.getRecord("data.pkl");
-  auto load_storage = [&reader](const std::string& key, c10::ScalarType dtype, int64_t numel) {
+  auto load_storage = [&reader, &bytes](const std::string& key, c10::ScalarType dtype, int64_t numel) {
     FD_CHECK(numel >= 0, "negative storage size");
+    // No storage is larger than the file that holds it: checked before anything is allocated.
+    const auto element = static_cast<int64_t>(c10::elementSize(dtype));
+    FD_CHECK(numel <= static_cast<int64_t>(bytes.size()) / element, "storage data/", key, " of ", numel,
+             " elements does not fit in a file of ", bytes.size(), " bytes");
     auto storage = torch::empty({numel}, torch::TensorOptions().dtype(dtype));
     if (numel == 0) return storage;
     const std::string record = reader.hasRecord("data/" + key) ? "data/" + key : key;
     FD_CHECK(reader.hasRecord(record), "storage record data/", key, " missing");
     auto [data, data_size] = reader.getRecord(record);
-    const size_t nbytes = static_cast<size_t>(numel) * c10::elementSize(dtype);
+    const size_t nbytes = static_cast<size_t>(numel * element);
     FD_CHECK(data_size >= nbytes, "storage record data/", key, " too short");
     std::memcpy(storage.data_ptr(), data.get(), nbytes);
     return storage;
