@@ -80,10 +80,16 @@ data::Batch select_rows(const data::Batch& batch, const std::vector<int64_t>& ro
 class ObservationStore {
  public:
   // `identity` names what the observations depend on (MVSNet weights, view sets, check options,
-  // resolution); a cache written under another identity is cleared.
+  // resolution); a cache written under another identity is cleared. The folder is looked at only
+  // at the first batch, inside the training loop: a run that the loop refuses (out_dir holds an
+  // earlier run's checkpoints) leaves the cache as it was.
   ObservationStore(nets::CascadeMvsNetImpl& net, const fusion::FusionOptions& options, std::string dir,
-                   const std::string& identity)
-      : net_(net), options_(options), dir_(std::move(dir)) {
+                   std::string identity)
+      : net_(net), options_(options), dir_(std::move(dir)), identity_(std::move(identity)) {}
+
+  // Clears a cache written under another identity.
+  void prepare() {
+    prepared_ = true;
     if (dir_.empty()) return;
     io::create_directories(dir_);
     const auto id_path = (fs::path(dir_) / "identity.txt").string();
@@ -92,16 +98,17 @@ class ObservationStore {
       std::ifstream in(id_path);
       old.assign(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
     }
-    if (old != identity) {
+    if (old != identity_) {
       for (const auto& e : fs::directory_iterator(dir_)) {
         if (e.path().extension() == ".pt") fs::remove(e.path());
       }
-      io::write_file_atomic(id_path, identity);
+      io::write_file_atomic(id_path, identity_);
     }
   }
 
   // [B,3V,H,W] for the (un-augmented) batch on its device.
   torch::Tensor get(const data::Batch& batch) {
+    if (!prepared_) prepare();
     const int64_t b = batch.size();
     std::vector<torch::Tensor> rows(static_cast<size_t>(b));
     std::vector<int64_t> missing;
@@ -158,6 +165,8 @@ class ObservationStore {
   nets::CascadeMvsNetImpl& net_;
   const fusion::FusionOptions& options_;
   std::string dir_;
+  std::string identity_;
+  bool prepared_ = false;
   int64_t computed_ = 0;
 };
 

@@ -263,7 +263,6 @@ TrainResult run_training(TrainLoop& loop) {
   if (main_rank) {
     io::create_directories(out_dir.string());
     lock = std::make_unique<DirLock>(out_dir);
-    if (!loop.config_yaml.empty()) io::write_file_atomic((out_dir / "config.yaml").string(), loop.config_yaml);
   }
 
   data::LoaderOptions lo;
@@ -313,10 +312,14 @@ TrainResult run_training(TrainLoop& loop) {
   const bool refuse =
       dist.all_reduce_sum(torch::tensor(!earlier.empty() && !o.overwrite ? 1 : 0)).item<int>() > 0;
   FD_CHECK_ARG(!refuse, loop.name, ": ", out_dir.string(), " holds the checkpoints of an earlier run (",
-               describe_checkpoints(earlier), "): continue it with --set train.resume=true, or start afresh "
-               "over it with --overwrite (deletes them)");
+               describe_checkpoints(earlier), o.resume
+                   ? "), but no last.pt to resume from: start afresh over them with --overwrite (deletes them)"
+                   : "): continue it with --set train.resume=true, or start afresh over it with --overwrite "
+                     "(deletes them)");
   // A fresh run: checkpoints of an earlier run in out_dir would mix with this run's.
   for (const auto& path : earlier) fs::remove(path);
+  // Only now: a refused run leaves the earlier run's config.yaml as it was.
+  if (main_rank && !loop.config_yaml.empty()) io::write_file_atomic((out_dir / "config.yaml").string(), loop.config_yaml);
   // Each rank augments with its own stream (rank 0's is the single-process one).
   if (loop.rng && dist.rank() > 0) loop.rng->set_state(rank_stream(state.augment_rng, dist.rank()));
   if (resuming) {

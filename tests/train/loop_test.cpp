@@ -360,6 +360,7 @@ TEST(TrainLoop, RefusesToStartAfreshOverCheckpointsUnlessTold) {
     out.loss = net->forward(batch.images[0].view({-1, 1})).pow(2).mean();
     return out;
   };
+  loop.config_yaml = "first run\n";
   EXPECT_EQ(run_training(loop).steps, 4);
   namespace fs = std::filesystem;
   ASSERT_TRUE(fs::exists(dir + "/last.pt"));
@@ -372,6 +373,7 @@ TEST(TrainLoop, RefusesToStartAfreshOverCheckpointsUnlessTold) {
   const auto log_before = io::read_lines(dir + "/log.csv");
 
   calls = 0;
+  loop.config_yaml = "second run\n";
   const auto msg = error_of([&] { run_training(loop); });
   EXPECT_NE(msg.find("safety_test: " + dir + " holds the checkpoints of an earlier run (ckpt_2.pt, ckpt_4.pt, last.pt)"),
             std::string::npos) << msg;
@@ -380,11 +382,14 @@ TEST(TrainLoop, RefusesToStartAfreshOverCheckpointsUnlessTold) {
   EXPECT_EQ(calls, 0) << "no step before the refusal";
   EXPECT_EQ(slurp(dir + "/last.pt"), last_bytes);
   EXPECT_EQ(io::read_lines(dir + "/log.csv"), log_before);
+  EXPECT_EQ(slurp(dir + "/config.yaml"), "first run\n") << "the refused run wrote its config";
 
   // Only ckpt_N.pt without last.pt (a resume has nothing to continue from): refused all the same.
   fs::rename(dir + "/last.pt", dir + "/kept.pt");
   loop.options.resume = true;
-  EXPECT_NE(error_of([&] { run_training(loop); }).find("(ckpt_2.pt, ckpt_4.pt)"), std::string::npos);
+  const auto no_last = error_of([&] { run_training(loop); });
+  EXPECT_NE(no_last.find("(ckpt_2.pt, ckpt_4.pt), but no last.pt to resume from: start afresh over them with "
+                         "--overwrite"), std::string::npos) << no_last;
   fs::rename(dir + "/kept.pt", dir + "/last.pt");
 
   // Resume continues (nothing left to do); overwrite deletes them and trains afresh.
