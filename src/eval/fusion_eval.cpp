@@ -79,14 +79,16 @@ FusedEvalResult evaluate_fused(const FusedEvalOptions& o) {
   DepthErrorOptions mono_metric = metric;
   mono_metric.median_scaling = result.mono_median_scaling;
   // Up-to-scale depth aligned to the MVS depths: a frame without any observation has no scale
-  // and is median-scaled instead (counted); with metric (GT) poses it stays as it is.
-  const bool fallback_to_median = result.aligned && o.pose_source != "gt";
+  // and is median-scaled instead (counted); with metric (GT) poses, or eval.median_scaling set
+  // explicitly, it stays as it is.
+  const bool fallback_to_median = result.aligned && o.pose_source != "gt" && o.eval.median_scaling == "auto";
   std::vector<FrameErrors> mono_frames;
   if (!o.out_dir.empty()) io::create_directories(o.out_dir);
   ErrorAccumulator fused_acc, mono_acc, mvs_acc, fused_ref, mono_ref, mvs_ref;
   GroupAccumulator groups, mono_groups;
   SparsificationAccumulator before, after;
   double inliers = 0, gated = 0, refined = 0, scale = 0;
+  int64_t aligned_frames = 0;
   struct {  // every 4th inlier observation with GT
     std::vector<torch::Tensor> prior_sigma, tau, innovation, prior_error, observation_error, outside;
   } filter_in;
@@ -161,7 +163,10 @@ FusedEvalResult evaluate_fused(const FusedEvalOptions& o) {
     for (auto n : fr.inliers) inliers += static_cast<double>(n);
     for (auto n : fr.gated) gated += static_cast<double>(n);
     refined += fr.refined.to(torch::kFloat64).mean().item<double>();
-    scale += fr.scale[0].item<double>();
+    if (fr.aligned[0].item<bool>()) {
+      scale += fr.scale[0].item<double>();
+      ++aligned_frames;
+    }
     // Uncertainty as a relative depth spread: sigma(1/d) / (1/d).
     const auto u_before = resize_nearest((fr.prior_sigma * fr.prior_depth).cpu(), gt.size(0), gt.size(1));
     const auto u_after = resize_nearest((fr.sigma * fr.depth).cpu(), gt.size(0), gt.size(1));
@@ -224,7 +229,7 @@ FusedEvalResult evaluate_fused(const FusedEvalOptions& o) {
   result.inliers_per_frame = inliers / n;
   result.gated_per_frame = gated / n;
   result.refined_fraction = refined / n;
-  result.mean_scale = scale / n;
+  result.mean_scale = aligned_frames > 0 ? scale / static_cast<double>(aligned_frames) : 1.0;
   result.seconds_mono = fuser.seconds_mono / n;
   result.seconds_mvs = fuser.seconds_mvs / n;
   result.seconds_fusion = fuser.seconds_fusion / n;

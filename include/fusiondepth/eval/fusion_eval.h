@@ -68,7 +68,7 @@ struct FusedEvalResult {
   double inliers_per_frame = 0;   // observations given to the filter per frame, summed over the view sets
   double gated_per_frame = 0;     // consistent observations per frame the ratio gate rejected
   double refined_fraction = 0;    // fraction of pixels with at least one inlier observation
-  double mean_scale = 1;          // mean scale-alignment factor (1 without alignment)
+  double mean_scale = 1;          // mean scale-alignment factor over the aligned frames (1 without)
   bool aligned = false;
   bool median_scaling = false;        // of the fused rows
   bool mono_median_scaling = false;   // of the DepthNet-alone rows (mono, mono_refined, mono_groups, before)
