@@ -1,5 +1,8 @@
 #include <cstdio>
+#include <filesystem>
 #include <memory>
+#include <string>
+#include <vector>
 
 #include "commands.h"
 #include "fusiondepth/core/check.h"
@@ -43,13 +46,18 @@ Runner add_make_synthetic(CLI::App& app) {
     options->Check();
     FD_CHECK_ARG(*video >= 0, "make_synthetic --video-fps must be >= 0, got ", *video);
     FD_CHECK_ARG(*video == 0 || options->format == "kitti", "make_synthetic --video-fps needs --format kitti");
+    // --overwrite replaces a sequence (scan) whole: no file of the earlier one is left behind
+    // (image_3 of an earlier --stereo render, say).
+    namespace fs = std::filesystem;
     for (const auto& seq : options->sequences) {
-      if (options->format == "kitti") {
-        refuse_to_overwrite("make_synthetic", data::sequence_dir(*out, seq), *overwrite, "a sequence");
-      } else {
-        refuse_to_overwrite("make_synthetic", *out + "/Rectified/scan" + std::to_string(std::stoi(seq)) + "_train",
-                            *overwrite, "a scan");
+      const std::string scan = "scan" + std::to_string(std::stoi(seq)) + "_train";
+      const std::vector<std::string> dirs =
+          options->format == "kitti" ? std::vector<std::string>{data::sequence_dir(*out, seq)}
+                                     : std::vector<std::string>{*out + "/Rectified/" + scan, *out + "/Depths/" + scan};
+      for (const auto& dir : dirs) {
+        refuse_to_overwrite("make_synthetic", dir, *overwrite, options->format == "kitti" ? "a sequence" : "a scan");
       }
+      for (const auto& dir : dirs) fs::remove_all(dir);
     }
     data::make_synthetic(*out, *options);
     if (*video > 0) {
