@@ -1,6 +1,7 @@
 # Stage 1 (monocular) with the paper's settings: Monodepth2 on KITTI odometry, 192x640, batch 12,
 # 20 epochs, Adam lr 1e-4 -> 1e-5 after 15 epochs, frames {0,-1,+1}, PoseNet, median scaling.
-# Sequences 00-08 train, 09-10 test; GT depth from `fusiondepth velodyne_to_depth`.
+# Sequences 00-08 without 03 train (both cameras), every 10th frame validates, 09-10 test; GT
+# depth from `fusiondepth velodyne_to_depth`.
 data:
   root: data/kitti_odometry/dataset   # where KITTI's odometry zips unpack (dataset/sequences, dataset/poses)
   height: 192
