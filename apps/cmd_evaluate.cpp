@@ -18,7 +18,7 @@ Runner add_evaluate(CLI::App& app) {
     std::string pred_dir, gt_dir, json, csv, config, mode, checkpoint, out_dir;
     std::vector<std::string> overrides;
     std::string label;
-    bool constant_baseline = false;
+    bool constant_baseline = false, overwrite = false;
     eval::DepthErrorOptions metrics;
   };
   auto args = std::make_shared<Args>();
@@ -37,7 +37,13 @@ Runner add_evaluate(CLI::App& app) {
   app.add_option("--checkpoint", args->checkpoint, "Checkpoint (default: train.out_dir/last.pt)");
   app.add_option("--out-dir", args->out_dir, "Per-frame CSV and previews (default: train.out_dir/eval_MODE)");
   app.add_option("--set", args->overrides, "Override a config key: key.path=value (repeatable)");
+  app.add_flag("--overwrite", args->overwrite,
+               "Write over what an earlier evaluation left: the --json and --csv files and the --out-dir folder");
   return [=] {
+    // Nothing an earlier evaluation wrote is replaced without --overwrite.
+    for (const auto* file : {&args->json, &args->csv}) {
+      if (!file->empty()) refuse_to_overwrite("evaluate", *file, args->overwrite, "a file");
+    }
     if (!args->config.empty() || !args->mode.empty()) {
       FD_CHECK_ARG(!args->config.empty() && !args->mode.empty(), "evaluate needs both --config and --mode");
       FD_CHECK_ARG(args->mode == "mono" || args->mode == "mvs" || args->mode == "fused", "evaluate --mode ",
@@ -47,6 +53,7 @@ Runner add_evaluate(CLI::App& app) {
       const std::string checkpoint =
           args->checkpoint.empty() ? config.train.out_dir + "/last.pt" : args->checkpoint;
       const std::string out_dir = args->out_dir.empty() ? config.train.out_dir + "/eval_" + args->mode : args->out_dir;
+      refuse_to_overwrite("evaluate", out_dir, args->overwrite, "files (an earlier evaluation's?)");
       const std::string label = args->label.empty() ? args->mode : args->label;
       eval::DepthErrors mean;
       size_t frames = 0;

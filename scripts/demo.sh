@@ -103,18 +103,18 @@ stage "stage 2: train_fusion with the indoor-supervised MVSNet ($fusion_steps st
 
 gt="$data/sequences/09/depth_2"
 echo "== evaluation on test sequence 09"
-"$bin" evaluate "${mono[@]}" --mode mono --label "mono (pretrained)" --json "$out/mono.json" > "$out/mono.txt"
-"$bin" evaluate "${mvs[@]}" --mode mvs --label "MVS only" --json "$out/mvs.json" > "$out/mvs.txt"
-"$bin" evaluate "${mvs[@]}" --mode mvs --checkpoint "$out/mvs_pd/last.pt" --out-dir "$out/mvs_pd/eval_driving" \
+"$bin" evaluate --overwrite "${mono[@]}" --mode mono --label "mono (pretrained)" --json "$out/mono.json" > "$out/mono.txt"
+"$bin" evaluate --overwrite "${mvs[@]}" --mode mvs --label "MVS only" --json "$out/mvs.json" > "$out/mvs.txt"
+"$bin" evaluate --overwrite "${mvs[@]}" --mode mvs --checkpoint "$out/mvs_pd/last.pt" --out-dir "$out/mvs_pd/eval_driving" \
   --label "MVS only, indoor-supervised" --json "$out/mvs_pd.json" > "$out/mvs_pd.txt"
-"$bin" evaluate "${fusion[@]}" "${fused_eval[@]}" --mode fused --label "fused" --json "$out/fused.json" > "$out/fused.txt"
-"$bin" evaluate "${mono[@]}" --mode mono --checkpoint "$out/fusion/last.pt" --out-dir "$out/fusion/eval_mono" \
+"$bin" evaluate --overwrite "${fusion[@]}" "${fused_eval[@]}" --mode fused --label "fused" --json "$out/fused.json" > "$out/fused.txt"
+"$bin" evaluate --overwrite "${mono[@]}" --mode mono --checkpoint "$out/fusion/last.pt" --out-dir "$out/fusion/eval_mono" \
   --label "mono after online fusion" --json "$out/mono_after_fusion.json" > "$out/mono_after_fusion.txt"
-"$bin" evaluate "${fusion_pd[@]}" "${fused_eval[@]}" --mode fused --label "fused, indoor-supervised MVSNet (p.d.)" \
+"$bin" evaluate --overwrite "${fusion_pd[@]}" "${fused_eval[@]}" --mode fused --label "fused, indoor-supervised MVSNet (p.d.)" \
   --json "$out/fused_pd.json" > "$out/fused_pd.txt"
-"$bin" evaluate --gt-dir "$gt" --constant-baseline --label "constant (median GT)" --json "$out/constant.json" \
+"$bin" evaluate --overwrite --gt-dir "$gt" --constant-baseline --label "constant (median GT)" --json "$out/constant.json" \
   > "$out/constant.txt"
-"$bin" evaluate --pred-dir "$gt" --gt-dir "$data/sequences/09/depth_velo" --label "dense GT vs velodyne GT" \
+"$bin" evaluate --overwrite --pred-dir "$gt" --gt-dir "$data/sequences/09/depth_velo" --label "dense GT vs velodyne GT" \
   --json "$out/velodyne_gt.json" > "$out/velodyne_gt.txt"
 
 echo "== streaming fused inference on test sequence 09 (every ${infer_stride}th frame): depth, previews, preview video, 3D map"

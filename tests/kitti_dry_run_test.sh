@@ -147,6 +147,16 @@ check "the earlier checkpoint is untouched" cmp -s "$user/runs/kitti/mono/last.p
 (cd "$user" && "$bin" train_mono --config configs/kitti_odometry/mono.yaml "${shrink[@]}" "${train_shrink[@]}" --overwrite) \
   > "$work/overwrite.log" 2>&1
 check "--overwrite starts afresh (exit 0)" test $? -eq 0
+(cd "$user" && "$bin" evaluate --config configs/kitti_odometry/mono.yaml --mode mono --json runs/kitti/mono.json \
+  "${shrink[@]}") > /dev/null 2> "$work/eval_again.err"
+check "a repeated evaluate is refused (its JSON exists)" \
+  grep -q "^fusiondepth: error: evaluate: runs/kitti/mono.json already holds a file; .*--overwrite" "$work/eval_again.err"
+(cd "$user" && "$bin" evaluate --config configs/kitti_odometry/mono.yaml --mode mono --out-dir runs/kitti/mono/eval_mono \
+  "${shrink[@]}") > /dev/null 2> "$work/eval_again2.err"
+check "... and so is its folder" grep -q "evaluate: runs/kitti/mono/eval_mono already holds files" "$work/eval_again2.err"
+(cd "$user" && "$bin" evaluate --config configs/kitti_odometry/mono.yaml --mode mono --json runs/kitti/mono.json \
+  "${shrink[@]}" --overwrite) > /dev/null 2>&1
+check "evaluate --overwrite evaluates again" test $? -eq 0
 (cd "$user" && "$bin" make_synthetic --out data/kitti_odometry/dataset --sequences 09 --frames 3 --height 64 --width 192) \
   > /dev/null 2> "$work/make_again.err"
 check "make_synthetic over a sequence of the dataset is refused" grep -q "sequences/09 already holds a sequence.*--overwrite" "$work/make_again.err"
