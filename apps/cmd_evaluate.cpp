@@ -39,6 +39,7 @@ Runner add_evaluate(CLI::App& app) {
   app.add_option("--set", args->overrides, "Override a config key: key.path=value (repeatable)");
   app.add_flag("--overwrite", args->overwrite,
                "Write over what an earlier evaluation left: the --json and --csv files and the --out-dir folder");
+  CLI::App* cli = &app;
   return [=] {
     // Nothing an earlier evaluation wrote is replaced without --overwrite.
     for (const auto* file : {&args->json, &args->csv}) {
@@ -48,7 +49,19 @@ Runner add_evaluate(CLI::App& app) {
       FD_CHECK_ARG(!args->config.empty() && !args->mode.empty(), "evaluate needs both --config and --mode");
       FD_CHECK_ARG(args->mode == "mono" || args->mode == "mvs" || args->mode == "fused", "evaluate --mode ",
                    args->mode, ": expected mono, mvs or fused");
-      const auto config = config::load_config(args->config, args->overrides);
+      // The flags of evaluating a --pred-dir apply to a config too, as the eval keys they stand for;
+      // --gt-dir and --csv have no meaning here (GT comes from data.depth_dir, per-frame CSVs go
+      // to --out-dir) and are refused rather than ignored.
+      FD_CHECK_ARG(cli->count("--gt-dir") == 0, "evaluate --config reads the ground truth from each test sequence's "
+                   "data.depth_dir; --gt-dir is for --pred-dir");
+      FD_CHECK_ARG(cli->count("--csv") == 0, "evaluate --config writes its per-frame CSV into --out-dir (frames.csv); "
+                   "--csv is for --pred-dir");
+      FD_CHECK_ARG(!args->constant_baseline, "evaluate --constant-baseline needs --gt-dir, not --config");
+      auto overrides = args->overrides;
+      if (cli->count("--min-depth") > 0) overrides.push_back(fd::core::str_cat("eval.min_depth=", args->metrics.min_depth));
+      if (cli->count("--max-depth") > 0) overrides.push_back(fd::core::str_cat("eval.max_depth=", args->metrics.max_depth));
+      if (args->metrics.median_scaling) overrides.push_back("eval.median_scaling=true");
+      const auto config = config::load_config(args->config, overrides);
       core::set_num_threads(config.train.threads);
       const std::string checkpoint =
           args->checkpoint.empty() ? config.train.out_dir + "/last.pt" : args->checkpoint;
@@ -155,6 +168,9 @@ Runner add_evaluate(CLI::App& app) {
     }
     FD_CHECK_ARG(args->overrides.empty(), "evaluate --set needs --config and --mode (evaluating --pred-dir or "
                  "--constant-baseline against --gt-dir reads no config)");
+    FD_CHECK_ARG(cli->count("--checkpoint") == 0 && cli->count("--out-dir") == 0,
+                 "evaluate --checkpoint and --out-dir need --config and --mode (evaluating --pred-dir or "
+                 "--constant-baseline writes only --json and --csv)");
     FD_CHECK_ARG(!args->gt_dir.empty(), "evaluate needs --gt-dir");
     FD_CHECK_ARG(args->constant_baseline != !args->pred_dir.empty(),
                  "evaluate needs exactly one of --pred-dir and --constant-baseline");

@@ -31,7 +31,8 @@ int main(int argc, char** argv) {
       fd::apps::add_train_mvs);
   add("train_fusion", "Stage 2: online fusion retraining of the DepthNet (L_mono + fused-depth NLL)",
       fd::apps::add_train_fusion);
-  add("infer", "Depth for a folder of images with a trained model", fd::apps::add_infer);
+  add("infer", "Depth (mono or fused) for a folder of images, a KITTI sequence or a video, streamed",
+      fd::apps::add_infer);
   add("export", "TorchScript DepthNet (image -> depth, uncertainty) for Python and C++ users",
       fd::apps::add_export);
   add("evaluate", "Depth metrics (the paper's table) of predictions against ground truth",

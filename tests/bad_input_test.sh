@@ -152,6 +152,21 @@ head -c 1000000 "$work/ckpt/last.pt" > "$work/truncated.pt"
 expect_error "truncated checkpoint" "cannot read checkpoint $work/truncated.pt" evaluate "${ev[@]}" --mode mono \
   --checkpoint "$work/truncated.pt"
 expect_error "missing checkpoint" "checkpoint not found: $work/none.pt" evaluate "${ev[@]}" --mode mono --checkpoint "$work/none.pt"
+# evaluate's flags are applied or refused, never ignored.
+expect_error "evaluate --config with --gt-dir" "--gt-dir is for --pred-dir" evaluate "${ev[@]}" --mode mono \
+  --checkpoint "$work/ckpt/last.pt" --gt-dir "$work"
+expect_error "evaluate --config with --csv" "--csv is for --pred-dir" evaluate "${ev[@]}" --mode mono \
+  --checkpoint "$work/ckpt/last.pt" --csv "$work/frames.csv"
+expect_error "evaluate --pred-dir with --checkpoint" "--checkpoint and --out-dir need --config" evaluate \
+  --pred-dir "$work/good/sequences/09/depth_2" --gt-dir "$work/good/sequences/09/depth_2" --checkpoint "$work/ckpt/last.pt"
+ev_flags=(--config "$src/configs/synthetic/mono.yaml" "${root[@]}" --set data.height=64 --set data.width=192
+          --set data.test_sequences=09 --set train.device=cpu --mode mono --checkpoint "$work/ckpt/last.pt")
+"$bin" evaluate "${ev_flags[@]}" --out-dir "$work/ev_default" --json "$work/ev_default.json" > /dev/null 2>&1
+"$bin" evaluate "${ev_flags[@]}" --out-dir "$work/ev_flags" --json "$work/ev_flags.json" --max-depth 8 --median-scaling \
+  > /dev/null 2>&1
+check "evaluate --config applies --median-scaling" grep -q '"median_scaling":true' "$work/ev_flags.json"
+check "evaluate --config applies --max-depth" test "$(sed -E 's/.*"rmse":([^,]*),.*/\1/' "$work/ev_default.json")" != \
+  "$(sed -E 's/.*"rmse":([^,]*),.*/\1/' "$work/ev_flags.json")"
 expect_error "resume from a checkpoint of another architecture" "does not match the 'depth' network" train_mono "${mono[@]}" \
   "${root[@]}" --set "train.out_dir=$work/ckpt" --set train.resume=true --set train.num_steps=2 --set model.depth.num_layers=34
 
