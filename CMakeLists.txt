@@ -24,6 +24,7 @@ find_package(Torch REQUIRED)
 find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs videoio)
 find_package(yaml-cpp REQUIRED)
 find_package(CLI11 REQUIRED)
+find_package(nlohmann_json 3 REQUIRED)
 find_package(Threads REQUIRED)
 if(FD_USE_TCMALLOC)
   find_library(FD_TCMALLOC_LIBRARY NAMES tcmalloc_minimal REQUIRED)
@@ -46,6 +47,7 @@ set(FD_SOURCES
   src/geometry/projection.cpp
   src/geometry/voxel_grid.cpp
   src/io/image.cpp
+  src/io/json.cpp
   src/io/npy.cpp
   src/io/pfm.cpp
   src/io/colormap.cpp
@@ -104,7 +106,7 @@ target_include_directories(fusiondepth PUBLIC
 # Torch's imported targets carry absolute include paths and flags; link them publicly because the
 # public headers use torch::Tensor.
 target_link_libraries(fusiondepth
-  PUBLIC ${TORCH_LIBRARIES}
+  PUBLIC ${TORCH_LIBRARIES} nlohmann_json::nlohmann_json
   PRIVATE ${OpenCV_LIBS} yaml-cpp Threads::Threads)
 target_compile_options(fusiondepth PRIVATE -Wall -Wextra -Wno-unused-parameter)
 if(NOT FD_USE_NCCL)
@@ -141,6 +143,7 @@ add_executable(fusiondepth_cli
   apps/cmd_train.cpp
   apps/cmd_infer.cpp
   apps/cmd_export.cpp
+  apps/cmd_report.cpp
 )
 set_target_properties(fusiondepth_cli PROPERTIES OUTPUT_NAME fusiondepth
                       INSTALL_RPATH "$ORIGIN/../${CMAKE_INSTALL_LIBDIR}")

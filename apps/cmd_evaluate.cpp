@@ -9,9 +9,20 @@
 #include "fusiondepth/core/check.h"
 #include "fusiondepth/core/runtime.h"
 #include "fusiondepth/eval/evaluate.h"
+#include "fusiondepth/io/json.h"
 #include "fusiondepth/io/text.h"
 
 namespace fd::apps {
+namespace {
+
+// {"label": label, ...json}: the row's name first, as the table prints it.
+io::Json labelled(const std::string& label, const io::Json& json) {
+  io::Json out = {{"label", label}};
+  out.update(json);
+  return out;
+}
+
+}  // namespace
 
 Runner add_evaluate(CLI::App& app) {
   struct Args {
@@ -71,9 +82,8 @@ Runner add_evaluate(CLI::App& app) {
       eval::DepthErrors mean;
       size_t frames = 0;
       bool median = false;
-      std::string extra;
       std::string report;
-      std::string fused_json;  // the whole JSON of --mode fused
+      io::Json json;
       eval::GroupErrors groups;
       if (args->mode == "mono") {
         auto o = config::mono_eval_options(config, checkpoint);
@@ -82,7 +92,7 @@ Runner add_evaluate(CLI::App& app) {
         mean = r.errors.mean;
         frames = r.errors.frames.size();
         median = r.median_scaling;
-        extra = eval::groups_json(r.groups, r.median_scaling);
+        json = eval::mono_json(r);
         groups = r.groups;
         report = fd::core::str_cat("frames: ", frames, ", skipped (no valid GT): ", r.errors.skipped_no_gt,
                                    ", median scaling: ", median ? "on" : "off", ", ",
@@ -95,7 +105,7 @@ Runner add_evaluate(CLI::App& app) {
         frames = r.fused.frames.size();
         median = r.median_scaling;
         groups = r.groups;
-        fused_json = eval::fused_json(r);
+        json = eval::fused_json(r);
         const std::string fs = fd::core::str_cat(" [", r.fused_scaling(), "]");
         const std::string ms = fd::core::str_cat(" [", r.mono_scaling(), "]");
         report = fd::core::str_cat(
@@ -131,7 +141,7 @@ Runner add_evaluate(CLI::App& app) {
         mean = r.all.mean;
         frames = r.all.frames.size();
         median = o.eval.median_scaling == "true";
-        extra = eval::mvs_json_fields(r, median);
+        json = eval::mvs_json(r, median);
         groups = r.groups;
         // "abs_rel / rmse / 1-a1" of an AUSE or AURG map; nan where a curve has no frame.
         const auto three = [](const std::map<std::string, double>& m) {
@@ -159,11 +169,7 @@ Runner add_evaluate(CLI::App& app) {
       for (const auto& [group, e] : groups) {
         std::printf("%s\n", eval::table_row(e, "  " + label + ": " + group).c_str());
       }
-      if (!args->json.empty()) {
-        io::write_file_atomic(args->json, (fused_json.empty()
-                                               ? eval::errors_json(mean, static_cast<int64_t>(frames), median, extra)
-                                               : fused_json) + "\n");
-      }
+      if (!args->json.empty()) io::write_json(args->json, labelled(label, json));
       return 0;
     }
     FD_CHECK_ARG(args->overrides.empty(), "evaluate --set needs --config and --mode (evaluating --pred-dir or "
@@ -179,18 +185,16 @@ Runner add_evaluate(CLI::App& app) {
         args->constant_baseline
             ? eval::evaluate_constant_baseline(args->gt_dir, args->metrics)
             : eval::evaluate_directories(args->pred_dir, args->gt_dir, args->metrics);
-    std::printf("%s\n%s\n", eval::table_header().c_str(),
-                eval::table_row(result.mean, !args->label.empty()        ? args->label
-                                             : args->constant_baseline ? "constant (median GT)"
-                                                                       : "predictions")
-                    .c_str());
+    const std::string label = !args->label.empty()        ? args->label
+                              : args->constant_baseline ? "constant (median GT)"
+                                                        : "predictions";
+    std::printf("%s\n%s\n", eval::table_header().c_str(), eval::table_row(result.mean, label).c_str());
     std::printf("frames: %zu, skipped (no valid GT): %lld, median scaling: %s\n",
                 result.frames.size(), static_cast<long long>(result.skipped_no_gt),
                 args->metrics.median_scaling ? "on" : "off");
     if (!args->json.empty()) {
-      io::write_file_atomic(args->json,
-                            eval::errors_json(result.mean, static_cast<int64_t>(result.frames.size()),
-                                              args->metrics.median_scaling) + "\n");
+      io::write_json(args->json, labelled(label, eval::errors_json(result.mean, static_cast<int64_t>(result.frames.size()),
+                                                                   args->metrics.median_scaling)));
     }
     if (!args->csv.empty()) eval::write_frame_csv(args->csv, result.frames);
     return 0;

@@ -37,6 +37,7 @@ int main(int argc, char** argv) {
       fd::apps::add_export);
   add("evaluate", "Depth metrics (the paper's table) of predictions against ground truth",
       fd::apps::add_evaluate);
+  add("report", "Collect evaluations' JSON into one report and print its tables", fd::apps::add_report);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

@@ -1,8 +1,10 @@
 #!/usr/bin/env bash
 # The main job: set up, render the synthetic driving dataset (train and test sequences), train
 # every stage this build has, evaluate, and print the table. Results: runs/demo/report.json.
-#   scripts/demo.sh [--quick] [--grain A]
+#   scripts/demo.sh [--quick] [--grain A] [--bin FILE] [--root DIR]
 #     --quick: the same at tiny scale, a few minutes
+#     --bin FILE: run this fusiondepth program (setup and build are skipped)
+#     --root DIR: data/ and runs/ under DIR instead of the checkout
 #     --grain A: the plain walls' and trucks' albedo grain (make_synthetic --low-texture-grain A),
 #                default 0.4; the data goes to data/synthetic[_quick]_grainA (A = 0: data/synthetic
 #                [_quick], nearly uniform walls, the demo's scene in earlier versions). The
@@ -15,14 +17,21 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-quick=0; grain=0.4; default_grain=0.4
+quick=0; grain=0.4; default_grain=0.4; bin=""; root=.
 while [ $# -gt 0 ]; do
   case "$1" in
     --quick) quick=1; shift ;;
+    --bin)
+      [ $# -ge 2 ] && [ -x "$2" ] || { echo "demo.sh: --bin needs the path of a fusiondepth program" >&2; exit 2; }
+      bin="$(realpath "$2")"; shift 2 ;;
+    --root)
+      [ $# -ge 2 ] || { echo "demo.sh: --root needs a folder" >&2; exit 2; }
+      root="$2"; shift 2 ;;
     --grain)
       [ $# -ge 2 ] || { echo "demo.sh: --grain needs a value in [0, 1]" >&2; exit 2; }
       grain="$2"; shift 2 ;;
-    *) echo "demo.sh: unknown argument '$1' (usage: scripts/demo.sh [--quick] [--grain A])" >&2; exit 2 ;;
+    *) echo "demo.sh: unknown argument '$1' (usage: scripts/demo.sh [--quick] [--grain A] [--bin FILE] [--root DIR])" >&2
+       exit 2 ;;
   esac
 done
 if ! [[ "$grain" =~ ^(0|1|0?\.[0-9]+|1\.0*)$ ]]; then
@@ -30,14 +39,16 @@ if ! [[ "$grain" =~ ^(0|1|0?\.[0-9]+|1\.0*)$ ]]; then
 fi
 grain=$(awk -v g="$grain" 'BEGIN { print g + 0 }')  # one spelling per value: .4, 0.40 -> 0.4
 
-scripts/setup.sh
-bin=build/fusiondepth
+if [ -z "$bin" ]; then
+  scripts/setup.sh
+  bin=build/fusiondepth
+fi
 if [ $quick -eq 1 ]; then
-  data=data/synthetic_quick; indoor=data/indoor_dtu_quick; frames=24; out=runs/demo_quick
+  data=$root/data/synthetic_quick; indoor=$root/data/indoor_dtu_quick; frames=24; out=$root/runs/demo_quick
   mono_steps=60; mvs_steps=20; pd_steps=20; fusion_steps=8; extra=(--set train.checkpoint_every=30 --set train.val_every=0)
   fused_eval=(--set eval.frame_stride=4); infer_stride=4
 else
-  data=data/synthetic; indoor=data/indoor_dtu; frames=200; out=runs/demo
+  data=$root/data/synthetic; indoor=$root/data/indoor_dtu; frames=200; out=$root/runs/demo
   mono_steps=4000; mvs_steps=1200; pd_steps=200; fusion_steps=300; extra=(); fused_eval=(); infer_stride=4
 fi
 grain_args=()
@@ -123,29 +134,12 @@ echo "== streaming fused inference on test sequence 09 (every ${infer_stride}th 
   --preview-video "$out/infer_09/previews.avi" --fps 5 > "$out/infer_09.txt"
 cat "$out/infer_09.txt"
 
-printf '{"mono": %s, "mvs": %s, "fused": %s, "mono_after_fusion": %s, "fused_pd": %s, "mvs_pd": %s, "constant_baseline": %s, "dense_gt_vs_velodyne": %s, "low_texture_grain": %s}\n' \
-  "$(cat "$out/mono.json")" "$(cat "$out/mvs.json")" "$(cat "$out/fused.json")" "$(cat "$out/mono_after_fusion.json")" \
-  "$(cat "$out/fused_pd.json")" "$(cat "$out/mvs_pd.json")" "$(cat "$out/constant.json")" \
-  "$(cat "$out/velodyne_gt.json")" "$grain" > "$out/report.json"
-
 echo
-head -n 1 "$out/mono.txt"
-for f in mono mvs fused mono_after_fusion fused_pd mvs_pd constant velodyne_gt; do sed -n 2p "$out/$f.txt"; done
+"$bin" report --overwrite --out "$out/report.json" mono="$out/mono.json" mvs="$out/mvs.json" fused="$out/fused.json" \
+  mono_after_fusion="$out/mono_after_fusion.json" fused_pd="$out/fused_pd.json" mvs_pd="$out/mvs_pd.json" \
+  constant_baseline="$out/constant.json" dense_gt_vs_velodyne="$out/velodyne_gt.json" --meta "low_texture_grain=$grain"
 echo
-echo "per pixel group (synthetic labels): where monocular and multi-view depth complement each other"
-grep -h ": static_textured\|: low_texture\|: moving" "$out/mono.txt" "$out/mvs.txt" "$out/fused.txt" \
-  "$out/mono_after_fusion.txt" "$out/fused_pd.txt" "$out/mvs_pd.txt" || true
-echo
-sed -n 3p "$out/mono.txt"
-# MVS: the confident half by uncertainty and by entropy, AUSE/AURG, mean uncertainty per group.
-for f in mvs mvs_pd; do sed -n '3,4p;/^mean uncertainty on /p' "$out/$f.txt"; done
-sed -n 3p "$out/mono_after_fusion.txt"
-echo "fused:"
-sed -n '3,10p' "$out/fused.txt"
-echo "fused (p.d.):"
-sed -n '3p;10p' "$out/fused_pd.txt"
-echo
-echo "report: $out/report.json; previews: $out/{mono,mvs,fusion}/eval_*/previews/;"
+echo "each evaluation's whole report: $out/*.txt; previews: $out/{mono,mvs,fusion}/eval_*/previews/"
 echo "sparsification curves (before/after refinement): $out/fusion/eval_fused/sparsification_*.png"
 echo "streaming inference: $out/infer_09/ (NNNNNN.png depth, NNNNNN_std.png, NNNNNN_preview.png, previews.avi,"
 echo "  fused_points.ply and its rendering fused_points_view.png)"

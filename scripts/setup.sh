@@ -13,6 +13,7 @@ PACKAGES=(
   libopenblas0-openmp   # without it Debian's libtorch uses reference BLAS (~40x slower sgemm)
   libgoogle-perftools-dev  # tcmalloc_minimal
   libopencv-dev libeigen3-dev libyaml-cpp-dev libcli11-dev
+  nlohmann-json3-dev    # every JSON the program writes and reads
   libgtest-dev libgmock-dev libbenchmark-dev
   clang libclang-rt-14-dev   # scripts/fuzz.sh: libFuzzer, ASan, UBSan
   python3-torch         # torchrun launches (dist test), torch.jit.load of exports (product test)

@@ -18,7 +18,8 @@ gt="$work/data/sequences/09/depth_2"
 "$bin" evaluate --pred-dir "$gt" --gt-dir "$gt" --json "$work/self.json" > "$work/eval.log" 2>&1
 check "evaluate GT against itself exits 0" test $? -eq 0
 cat "$work/eval.log"
-check "self-evaluation: abs_rel 0 and a1 1" grep -q '"abs_rel":0,.*"a1":1,"a2":1,"a3":1,"frames":6' "$work/self.json"
+check "self-evaluation: abs_rel 0 and a1 1" python3 -c "import json,sys; j=json.load(open(sys.argv[1]))
+sys.exit(not (j['abs_rel'] == 0 and j['a1'] == j['a2'] == j['a3'] == 1 and j['frames'] == 6))" "$work/self.json"
 check "table printed" grep -q "abs_rel" "$work/eval.log"
 
 "$bin" velodyne_to_depth --data "$work/data" --sequences 09 --out-dir depth_velo > "$work/velo.log" 2>&1
@@ -29,6 +30,18 @@ check "velodyne comparison JSON has abs_rel" grep -q '"abs_rel":[0-9]' "$work/ve
 check "dense GT agrees with the projected scan (abs_rel < 0.05)" \
   awk -v v="$(sed -E 's/.*"abs_rel":([^,]*),.*/\1/' "$work/velo.json")" 'BEGIN { exit !(v + 0 < 0.05) }'
 
+# report: the evaluations' JSON under their names, their rows printed, nothing overwritten.
+"$bin" report --out "$work/report.json" self="$work/self.json" velo="$work/velo.json" --meta grain=0.4 --meta note=abc \
+  > "$work/report.txt" 2>&1
+check "report exits 0" test $? -eq 0
+check "report.json holds both entries and the meta values" python3 -c "import json,sys; j=json.load(open(sys.argv[1]))
+sys.exit(not (j['self']['abs_rel'] == 0 and j['velo']['label'] == 'predictions' and j['grain'] == 0.4 and j['note'] == 'abc'))" \
+  "$work/report.json"
+check "report prints a row per entry" test "$(grep -c '^predictions \[metric\] ' "$work/report.txt")" -eq 2
+expect_error "report over an existing file" "report.json already holds a file.*--overwrite" report --out "$work/report.json" \
+  self="$work/self.json"
+expect_error "report of a file that is not JSON" "$work/make.log: not valid JSON" report --out "$work/r2.json" x="$work/make.log"
+expect_error "report entry without a name" "NAME=VALUE" report --out "$work/r2.json" "$work/self.json"
 # Bad input: exit code 1 and one line naming the problem.
 expect_error "missing pred dir" "$work/nope" evaluate --pred-dir "$work/nope" --gt-dir "$gt"
 expect_error "bad preset" "preset" make_synthetic --out "$work/x" --preset moon

@@ -15,6 +15,7 @@
 #include "fusiondepth/fusion/fusion.h"
 #include "fusiondepth/io/colormap.h"
 #include "fusiondepth/io/image.h"
+#include "fusiondepth/io/json.h"
 #include "fusiondepth/io/text.h"
 #include "fusiondepth/nets/cas_mvsnet.h"
 #include "fusiondepth/nets/depth_net.h"
@@ -244,30 +245,36 @@ FusedEvalResult evaluate_fused(const FusedEvalOptions& o) {
   return result;
 }
 
-std::string fused_json(const FusedEvalResult& r) {
+io::Json fused_json(const FusedEvalResult& r) {
   const auto frames = static_cast<int64_t>(r.fused.frames.size());
-  const std::string extra = core::str_cat(
-      "\"unaligned_frames\":", r.unaligned_frames, ",\"inliers_per_frame\":", r.inliers_per_frame, ",\"gated_per_frame\":", r.gated_per_frame,
-      ",\"refined_fraction\":", r.refined_fraction,
-      ",\"on_refined\":{\"fused\":", errors_json(r.fused_refined, frames, r.median_scaling, "", r.fused_scaling()),
-      ",\"mono\":", errors_json(r.mono_refined, frames, r.mono_median_scaling),
-      ",\"mvs\":", errors_json(r.mvs_refined, frames, false), "}",
-      ",\"filter_inputs\":{\"prior_sigma\":", r.filter_inputs.prior_sigma, ",\"tau\":", r.filter_inputs.tau,
-      ",\"innovation\":", r.filter_inputs.innovation, ",\"prior_error\":", r.filter_inputs.prior_error,
-      ",\"observation_error\":", r.filter_inputs.observation_error,
-      ",\"prior_error_rms\":", r.filter_inputs.prior_error_rms,
-      ",\"observation_error_rms\":", r.filter_inputs.observation_error_rms,
-      ",\"outside_outlier_range\":", r.filter_inputs.outside_outlier_range, "}",
-      ",\"scale_aligned\":", r.aligned ? "true" : "false", ",\"mean_scale\":", r.mean_scale,
-      ",\"mono\":", errors_json(r.mono, frames, r.mono_median_scaling),
-      ",\"mvs\":", errors_json(r.mvs, frames, false), ",", groups_json(r.groups, r.median_scaling, r.fused_scaling()),
-      ",\"mono_groups\"",
-      groups_json(r.mono_groups, r.mono_median_scaling).substr(std::string("\"groups\"").size()),
-      ",\"ause_before\":", metric_values_json(r.before.ause), ",\"ause_after\":", metric_values_json(r.after.ause),
-      ",\"sparsification\":{\"before\":", sparsification_json(r.before), ",\"after\":", sparsification_json(r.after),
-      "},\"seconds_per_frame\":{\"mono\":", r.seconds_mono, ",\"mvs\":", r.seconds_mvs, ",\"fusion\":",
-      r.seconds_fusion, "}");
-  return errors_json(r.fused.mean, frames, r.median_scaling, extra, r.fused_scaling());
+  io::Json out = errors_json(r.fused.mean, frames, r.median_scaling, r.fused_scaling());
+  out["unaligned_frames"] = r.unaligned_frames;
+  out["inliers_per_frame"] = r.inliers_per_frame;
+  out["gated_per_frame"] = r.gated_per_frame;
+  out["refined_fraction"] = r.refined_fraction;
+  out["on_refined"] = {{"fused", errors_json(r.fused_refined, frames, r.median_scaling, r.fused_scaling())},
+                       {"mono", errors_json(r.mono_refined, frames, r.mono_median_scaling)},
+                       {"mvs", errors_json(r.mvs_refined, frames, false)}};
+  const auto& f = r.filter_inputs;
+  out["filter_inputs"] = {{"prior_sigma", f.prior_sigma},
+                          {"tau", f.tau},
+                          {"innovation", f.innovation},
+                          {"prior_error", f.prior_error},
+                          {"observation_error", f.observation_error},
+                          {"prior_error_rms", f.prior_error_rms},
+                          {"observation_error_rms", f.observation_error_rms},
+                          {"outside_outlier_range", f.outside_outlier_range}};
+  out["scale_aligned"] = r.aligned;
+  out["mean_scale"] = r.mean_scale;
+  out["mono"] = errors_json(r.mono, frames, r.mono_median_scaling);
+  out["mvs"] = errors_json(r.mvs, frames, false);
+  out["groups"] = groups_json(r.groups, r.median_scaling, r.fused_scaling());
+  out["mono_groups"] = groups_json(r.mono_groups, r.mono_median_scaling);
+  out["ause_before"] = metric_values_json(r.before.ause);
+  out["ause_after"] = metric_values_json(r.after.ause);
+  out["sparsification"] = {{"before", sparsification_json(r.before)}, {"after", sparsification_json(r.after)}};
+  out["seconds_per_frame"] = {{"mono", r.seconds_mono}, {"mvs", r.seconds_mvs}, {"fusion", r.seconds_fusion}};
+  return out;
 }
 
 int64_t infer_fused(const std::string& out_dir, const FusedInferOptions& options) {

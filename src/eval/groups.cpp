@@ -3,6 +3,7 @@
 #include <torch/torch.h>
 
 #include "fusiondepth/data/synthetic.h"
+#include "fusiondepth/io/json.h"
 
 namespace fd::eval {
 
@@ -33,14 +34,10 @@ GroupErrors GroupAccumulator::mean() const {
   return out;
 }
 
-std::string groups_json(const GroupErrors& groups, bool median_scaling, const char* scaling) {
-  std::string out = "\"groups\":{";
-  bool first = true;
-  for (const auto& [name, e] : groups) {
-    out += (first ? "\"" : ",\"") + name + "\":" + errors_json(e, 0, median_scaling, "", scaling);
-    first = false;
-  }
-  return out + "}";
+io::Json groups_json(const GroupErrors& groups, bool median_scaling, const char* scaling) {
+  io::Json out = io::Json::object();
+  for (const auto& [name, e] : groups) out[name] = errors_json(e, 0, median_scaling, scaling);
+  return out;
 }
 
 }  // namespace fd::eval

@@ -6,6 +6,7 @@
 #include <cstdio>
 
 #include "fusiondepth/core/check.h"
+#include "fusiondepth/io/json.h"
 
 namespace fd::eval {
 
@@ -101,18 +102,34 @@ std::string table_row(const DepthErrors& e, const std::string& label) {
   return buffer;
 }
 
-std::string errors_json(const DepthErrors& e, int64_t frames, bool median_scaling,
-                        const std::string& extra_fields, const char* scaling) {
-  char buffer[512];
-  std::snprintf(buffer, sizeof(buffer),
-                "{\"abs_rel\":%.9g,\"sq_rel\":%.9g,\"rmse\":%.9g,\"rmse_log\":%.9g,\"a1\":%.9g,"
-                "\"a2\":%.9g,\"a3\":%.9g,\"frames\":%lld,\"median_scaling\":%s,\"scaling\":\"%s\"",
-                e.abs_rel, e.sq_rel, e.rmse, e.rmse_log, e.a1, e.a2, e.a3,
-                static_cast<long long>(frames), median_scaling ? "true" : "false",
-                scaling != nullptr ? scaling : median_scaling ? "median" : "metric");
-  std::string out = buffer;
-  if (!extra_fields.empty()) out += "," + extra_fields;
-  return out + "}";
+io::Json errors_json(const DepthErrors& e, int64_t frames, bool median_scaling, const char* scaling) {
+  io::Json j;
+  j["abs_rel"] = e.abs_rel;
+  j["sq_rel"] = e.sq_rel;
+  j["rmse"] = e.rmse;
+  j["rmse_log"] = e.rmse_log;
+  j["a1"] = e.a1;
+  j["a2"] = e.a2;
+  j["a3"] = e.a3;
+  j["frames"] = frames;
+  j["median_scaling"] = median_scaling;
+  j["scaling"] = scaling != nullptr ? scaling : median_scaling ? "median" : "metric";
+  return j;
+}
+
+DepthErrors errors_from_json(const io::Json& json, const std::string& what) {
+  FD_CHECK_ARG(json.is_object(), what, ": expected a JSON object of depth metrics");
+  DepthErrors e;
+  const std::pair<const char*, double*> keys[] = {{"abs_rel", &e.abs_rel}, {"sq_rel", &e.sq_rel}, {"rmse", &e.rmse},
+                                                  {"rmse_log", &e.rmse_log}, {"a1", &e.a1}, {"a2", &e.a2},
+                                                  {"a3", &e.a3}};
+  for (const auto& [key, value] : keys) {
+    const auto it = json.find(key);
+    FD_CHECK_ARG(it != json.end() && (it->is_number() || it->is_null()), what, ": '", key,
+                 "' is missing or not a number");
+    *value = it->is_null() ? std::nan("") : it->get<double>();
+  }
+  return e;
 }
 
 }  // namespace fd::eval

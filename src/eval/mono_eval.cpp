@@ -12,6 +12,7 @@
 #include "fusiondepth/data/kitti_odometry.h"
 #include "fusiondepth/io/colormap.h"
 #include "fusiondepth/io/image.h"
+#include "fusiondepth/io/json.h"
 #include "fusiondepth/io/text.h"
 #include "fusiondepth/nets/depth_net.h"
 #include "fusiondepth/train/checkpoint.h"
@@ -38,6 +39,12 @@ torch::Tensor predict_inv_depth(nets::DepthNet& net, const torch::Tensor& image,
 }
 
 }  // namespace
+
+io::Json mono_json(const MonoEvalResult& r) {
+  io::Json out = errors_json(r.errors.mean, static_cast<int64_t>(r.errors.frames.size()), r.median_scaling);
+  out["groups"] = groups_json(r.groups, r.median_scaling);
+  return out;
+}
 
 MonoEvalResult evaluate_mono(const MonoEvalOptions& o) {
   o.data.Check();

@@ -13,6 +13,7 @@
 #include "fusiondepth/data/synthetic.h"
 #include "fusiondepth/io/colormap.h"
 #include "fusiondepth/io/image.h"
+#include "fusiondepth/io/json.h"
 #include "fusiondepth/io/text.h"
 #include "fusiondepth/nets/cas_mvsnet.h"
 #include "fusiondepth/train/checkpoint.h"
@@ -172,21 +173,23 @@ MvsEvalResult evaluate_mvs(const MvsEvalOptions& o) {
   return result;
 }
 
-std::string mvs_json_fields(const MvsEvalResult& r, bool median_scaling) {
+io::Json mvs_json(const MvsEvalResult& r, bool median_scaling) {
   const auto frames = static_cast<int64_t>(r.all.frames.size());
-  std::string gu = "{";
+  io::Json out = errors_json(r.all.mean, frames, median_scaling);
+  out["coverage"] = r.coverage;
+  out["confident"] = errors_json(r.confident, frames, median_scaling);
+  out["confident_entropy"] = errors_json(r.confident_entropy, frames, median_scaling);
+  out["groups"] = groups_json(r.groups, median_scaling);
+  io::Json& uncertainty = out["group_uncertainty"] = io::Json::object();
   for (const auto& [group, g] : r.group_uncertainty) {
-    gu += (gu.size() > 1 ? ",\"" : "\"") + group + "\":{\"log_var\":" + json_number(g.log_var) +
-          ",\"entropy\":" + json_number(g.entropy) + core::str_cat(",\"frames\":", g.frames, "}");
+    uncertainty[group] = {{"log_var", g.log_var}, {"entropy", g.entropy}, {"frames", g.frames}};
   }
-  gu += "}";
-  return core::str_cat("\"coverage\":", r.coverage, ",\"confident\":", errors_json(r.confident, frames, median_scaling),
-                       ",\"confident_entropy\":", errors_json(r.confident_entropy, frames, median_scaling), ",",
-                       groups_json(r.groups, median_scaling), ",\"group_uncertainty\":", gu, ",\"ause\":", metric_values_json(r.sparsification.ause),
-                       ",\"ause_entropy\":", metric_values_json(r.sparsification_entropy.ause),
-                       ",\"sparsification_skipped\":", r.sparsification_skipped, ",\"sparsification\":{\"uncertainty\":",
-                       sparsification_json(r.sparsification), ",\"entropy\":",
-                       sparsification_json(r.sparsification_entropy), "}");
+  out["ause"] = metric_values_json(r.sparsification.ause);
+  out["ause_entropy"] = metric_values_json(r.sparsification_entropy.ause);
+  out["sparsification_skipped"] = r.sparsification_skipped;
+  out["sparsification"] = {{"uncertainty", sparsification_json(r.sparsification)},
+                           {"entropy", sparsification_json(r.sparsification_entropy)}};
+  return out;
 }
 
 }  // namespace fd::eval

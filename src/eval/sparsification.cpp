@@ -11,6 +11,7 @@
 
 #include "fusiondepth/core/check.h"
 #include "fusiondepth/io/image.h"
+#include "fusiondepth/io/json.h"
 #include "fusiondepth/io/text.h"
 
 namespace fd::eval {
@@ -124,28 +125,15 @@ std::string format_g(double v) {
 }
 
 
-std::string json_array(const std::vector<double>& values) {
-  std::string out = "[";
-  for (size_t i = 0; i < values.size(); ++i) {
-    if (i > 0) out += ",";
-    out += json_number(values[i]);
-  }
-  return out + "]";
-}
-
 // {"abs_rel":..,"rmse":..,"one_minus_a1":..} in the metric order; absent keys are left out.
-template <typename Value, typename Format>
-std::string json_metric_object(const std::map<std::string, Value>& values, Format format) {
-  std::string out = "{";
-  bool first = true;
+template <typename Value>
+io::Json json_metric_object(const std::map<std::string, Value>& values) {
+  io::Json out = io::Json::object();
   for (const auto& name : sparsification_metrics()) {
     const auto it = values.find(name);
-    if (it == values.end()) continue;
-    if (!first) out += ",";
-    first = false;
-    out += "\"" + name + "\":" + format(it->second);
+    if (it != values.end()) out[name] = it->second;
   }
-  return out + "}";
+  return out;
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -235,11 +223,7 @@ std::string csv_name(std::string name) {
 
 }  // namespace
 
-std::string json_number(double v) { return std::isfinite(v) ? format_g(v) : "null"; }
-
-std::string metric_values_json(const std::map<std::string, double>& values) {
-  return json_metric_object(values, [](double v) { return json_number(v); });
-}
+io::Json metric_values_json(const std::map<std::string, double>& values) { return json_metric_object(values); }
 
 const std::vector<std::string>& sparsification_metrics() {
   static const std::vector<std::string> names = {"abs_rel", "rmse", "one_minus_a1"};
@@ -364,18 +348,16 @@ SparsificationCurves SparsificationAccumulator::mean() const {
   return m;
 }
 
-std::string sparsification_json(const SparsificationCurves& c) {
-  const auto scalar = [](double v) { return json_number(v); };
-  const auto array = [](const std::vector<double>& v) { return json_array(v); };
-  std::string out = "{";
-  out += "\"ause\":" + json_metric_object(c.ause, scalar);
-  out += ",\"aurg\":" + json_metric_object(c.aurg, scalar);
-  out += ",\"fractions\":" + json_array(c.fractions);
-  out += ",\"curve\":" + json_metric_object(c.curve, array);
-  out += ",\"oracle\":" + json_metric_object(c.oracle, array);
-  out += ",\"random\":" + json_metric_object(c.random, array);
-  out += ",\"frames\":" + std::to_string(static_cast<long long>(c.frames));
-  return out + "}";
+io::Json sparsification_json(const SparsificationCurves& c) {
+  io::Json out;
+  out["ause"] = json_metric_object(c.ause);
+  out["aurg"] = json_metric_object(c.aurg);
+  out["fractions"] = c.fractions;
+  out["curve"] = json_metric_object(c.curve);
+  out["oracle"] = json_metric_object(c.oracle);
+  out["random"] = json_metric_object(c.random);
+  out["frames"] = c.frames;
+  return out;
 }
 
 void write_sparsification_plot(

@@ -9,6 +9,7 @@
 #include <unordered_map>
 
 #include "fusiondepth/core/check.h"
+#include "fusiondepth/io/json.h"
 #include "fusiondepth/io/text.h"
 
 namespace fd::nets {
@@ -46,10 +47,13 @@ void mirror(torch::nn::Module& from, torch::jit::Module& to,
 }
 
 std::string options_json(const DepthNetOptions& o, const ExportOptions& e) {
-  return core::str_cat("{\"num_layers\":", o.num_layers, ",\"min_depth\":", o.min_depth,
-                       ",\"max_depth\":", o.max_depth, ",\"uncertainty\":", o.uncertainty ? "true" : "false",
-                       ",\"traced_at\":[", e.trace_height, ",", e.trace_width,
-                       "],\"outputs\":[\"depth\",\"inv_depth_std\"]}");
+  const io::Json json = {{"num_layers", o.num_layers},
+                         {"min_depth", o.min_depth},
+                         {"max_depth", o.max_depth},
+                         {"uncertainty", o.uncertainty},
+                         {"traced_at", {e.trace_height, e.trace_width}},
+                         {"outputs", {"depth", "inv_depth_std"}}};
+  return io::json_text(json);
 }
 
 }  // namespace

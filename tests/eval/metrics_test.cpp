@@ -4,6 +4,7 @@
 #include <cmath>
 
 #include "fusiondepth/eval/evaluate.h"
+#include "fusiondepth/io/json.h"
 #include "fusiondepth/eval/metrics.h"
 #include "fusiondepth/io/image.h"
 #include "fusiondepth/io/npy.h"
@@ -76,11 +77,19 @@ TEST(DepthErrors, AccumulatorAveragesPerImage) {
   EXPECT_NEAR(acc.mean().abs_rel, 0.2, 1e-12);
   EXPECT_NEAR(acc.mean().a1, 0.5, 1e-12);
   EXPECT_THROW(ErrorAccumulator().mean(), std::invalid_argument);
-  const auto json = errors_json(acc.mean(), 2, true, "\"mean_inliers\":5");
-  EXPECT_NE(json.find("\"abs_rel\":0.2"), std::string::npos) << json;
-  EXPECT_NE(json.find("\"frames\":2"), std::string::npos) << json;
-  EXPECT_NE(json.find("\"median_scaling\":true"), std::string::npos) << json;
-  EXPECT_NE(json.find(",\"mean_inliers\":5}"), std::string::npos) << json;
+  auto json = errors_json(acc.mean(), 2, true);
+  json["mean_inliers"] = 5;
+  const std::string text = io::json_text(json);
+  EXPECT_EQ(text.rfind("{\"abs_rel\":0.2,\"sq_rel\":", 0), 0u) << text;
+  EXPECT_NE(text.find("\"frames\":2"), std::string::npos) << text;
+  EXPECT_NE(text.find("\"median_scaling\":true,\"scaling\":\"median\""), std::string::npos) << text;
+  EXPECT_NE(text.find(",\"mean_inliers\":5}\n"), std::string::npos) << text;
+  // Not finite -> null; a label that is not UTF-8 does not throw.
+  DepthErrors bad;
+  bad.rmse = std::nan("");
+  EXPECT_TRUE(std::isnan(errors_json(bad, 0, false).at("rmse").get<double>()));
+  EXPECT_NE(io::json_text(errors_json(bad, 0, false)).find("\"rmse\":null"), std::string::npos);
+  EXPECT_NE(io::json_text(io::Json{{"label", "\xff"}}).find("\"label\":\"\xef\xbf\xbd\""), std::string::npos);
   EXPECT_NE(table_header().find("abs_rel"), std::string::npos);
   EXPECT_NE(table_row(acc.mean(), "x").find("0.200"), std::string::npos);
 }

@@ -11,6 +11,7 @@
 #include <vector>
 
 #include "fusiondepth/eval/metrics.h"
+#include "fusiondepth/io/json.h"
 #include "fusiondepth/eval/sparsification.h"
 #include "fusiondepth/io/image.h"
 #include "fusiondepth/io/text.h"
@@ -221,13 +222,13 @@ TEST(Sparsification, AccumulatorAveragesImages) {
 TEST(Sparsification, JsonHasEveryField) {
   const auto s = make_scene(8);
   const auto c = sparsification(s.pred, s.gt, abs_rel_error(s), {});
-  const auto json = sparsification_json(c);
+  const auto json = io::json_text(sparsification_json(c));
   EXPECT_EQ(json.front(), '{');
-  EXPECT_EQ(json.back(), '}');
+  EXPECT_EQ(json.back(), '\n');
   EXPECT_EQ(json.rfind("{\"ause\":{\"abs_rel\":", 0), 0u) << json;
   for (const char* key : {"\"aurg\":{\"abs_rel\":", "\"curve\":{\"abs_rel\":[",
                           "\"oracle\":{\"abs_rel\":[", "\"random\":{\"abs_rel\":[",
-                          "\"one_minus_a1\":[", "\"rmse\":", "\"fractions\":[0,0.02,0.04,",
+                          "\"one_minus_a1\":[", "\"rmse\":", "\"fractions\":[0.0,0.02,0.04,",
                           ",\"frames\":1}"}) {
     EXPECT_NE(json.find(key), std::string::npos) << key << "\n" << json;
   }

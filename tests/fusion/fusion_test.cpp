@@ -8,6 +8,7 @@
 #include <random>
 
 #include "fusiondepth/eval/fusion_eval.h"
+#include "fusiondepth/io/json.h"
 #include "fusiondepth/fusion/consistency.h"
 #include "fusiondepth/fusion/depth_filter.h"
 #include "fusiondepth/fusion/fusion.h"
@@ -541,12 +542,16 @@ TEST(TrainFusion, TinyRunTrainsResumesAndEvaluates) {
   EXPECT_TRUE(std::filesystem::exists(dir + "/eval/sparsification_abs_rel.png"));
   EXPECT_TRUE(std::filesystem::exists(dir + "/eval/frames.csv"));
   const auto json = eval::fused_json(ev);
-  EXPECT_NE(json.find("\"inliers_per_frame\":"), std::string::npos);
-  EXPECT_NE(json.find("\"gated_per_frame\":"), std::string::npos);
+  EXPECT_EQ(json.at("inliers_per_frame").get<double>(), ev.inliers_per_frame);
+  EXPECT_EQ(json.at("gated_per_frame").get<double>(), ev.gated_per_frame);
   EXPECT_GE(ev.gated_per_frame, 0.0);
-  EXPECT_NE(json.find("\"ause_after\":{"), std::string::npos);
-  EXPECT_NE(json.find("\"filter_inputs\":{\"prior_sigma\":"), std::string::npos);
-  EXPECT_NE(json.find("\"prior_error_rms\":"), std::string::npos);
+  EXPECT_TRUE(json.at("ause_after").is_object());
+  EXPECT_EQ(json.at("filter_inputs").begin().key(), "prior_sigma");
+  EXPECT_TRUE(json.at("filter_inputs").contains("prior_error_rms"));
+  EXPECT_EQ(json.at("scaling"), ev.fused_scaling());
+  EXPECT_EQ(json.at("mono").at("scaling"), ev.mono_scaling());
+  // The text written to --json parses back to the same document.
+  EXPECT_EQ(io::Json::parse(io::json_text(json)), json);
   const auto& fi = ev.filter_inputs;
   for (double v : {fi.prior_sigma, fi.tau, fi.innovation, fi.prior_error, fi.observation_error, fi.prior_error_rms,
                    fi.observation_error_rms}) {

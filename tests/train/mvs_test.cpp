@@ -4,6 +4,7 @@
 #include <filesystem>
 
 #include "fusiondepth/data/dtu.h"
+#include "fusiondepth/io/json.h"
 #include "fusiondepth/data/synthetic.h"
 #include "fusiondepth/eval/mvs_eval.h"
 #include "fusiondepth/geometry/projection.h"
@@ -178,19 +179,15 @@ TEST(TrainMvs, TinySelfSupervisedRunTrainsAndEvaluates) {
   EXPECT_LE(g.entropy, std::log(4.0) + 1e-6);
   EXPECT_TRUE(std::filesystem::exists(dir + "/eval/sparsification_abs_rel.png"));
   EXPECT_EQ(ev.sparsification_skipped, 0);
-  const auto json = eval::mvs_json_fields(ev, false);
-  // Well formed: balanced braces and brackets in order, no non-finite number spelled out.
-  int depth = 0;
-  for (const char ch : json) {
-    depth += (ch == '{' || ch == '[') - (ch == '}' || ch == ']');
-    ASSERT_GE(depth, 0) << json;
+  const auto json = eval::mvs_json(ev, false);
+  // Well formed and complete: the text parses back, no non-finite number spelled out.
+  const std::string text = io::json_text(json);
+  EXPECT_EQ(io::Json::parse(text), json);
+  for (const char* bad : {"nan", "inf"}) EXPECT_EQ(text.find(bad), std::string::npos) << bad;
+  for (const char* key : {"abs_rel", "confident_entropy", "group_uncertainty", "ause", "ause_entropy", "sparsification"}) {
+    EXPECT_TRUE(json.contains(key)) << key;
   }
-  EXPECT_EQ(depth, 0);
-  for (const char* bad : {"nan", "inf"}) EXPECT_EQ(json.find(bad), std::string::npos) << bad;
-  for (const char* key : {"\"confident_entropy\":", "\"group_uncertainty\":", "\"ause\":", "\"ause_entropy\":",
-                          "\"sparsification\":"}) {
-    EXPECT_NE(json.find(key), std::string::npos) << key;
-  }
+  EXPECT_EQ(json.at("frames").get<int64_t>(), static_cast<int64_t>(ev.all.frames.size()));
 }
 
 }  // namespace

@@ -87,7 +87,7 @@ FusedEvalResult evaluate_fused(const FusedEvalOptions& options);
 // "refined_fraction", "on_refined": {"fused","mono","mvs"}, "filter_inputs": {"prior_sigma",
 // "tau","innovation","prior_error","observation_error" (medians),"prior_error_rms","observation_error_rms","outside_outlier_range"}, "scale_aligned", "mean_scale", "mono", "mvs", "groups", "mono_groups",
 // "ause_before", "ause_after", "sparsification": {"before":..,"after":..}, "seconds_per_frame".
-std::string fused_json(const FusedEvalResult& result);
+io::Json fused_json(const FusedEvalResult& result);
 
 struct FusedInferOptions {
   FusedEvalOptions eval;          // data.root/test_sequences name the sequence(s)

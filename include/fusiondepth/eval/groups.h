@@ -30,8 +30,8 @@ class GroupAccumulator {
   std::map<std::string, ErrorAccumulator> acc_;
 };
 
-// "groups":{"static_textured":{metrics},...} (a JSON member, without braces around it); each
-// entry's "median_scaling" and "scaling" as errors_json's (the frame's own ratio when median).
-std::string groups_json(const GroupErrors& groups, bool median_scaling = false, const char* scaling = nullptr);
+// {"static_textured":{metrics},...}: each entry's "median_scaling" and "scaling" as errors_json's
+// (the frame's own ratio when median).
+io::Json groups_json(const GroupErrors& groups, bool median_scaling = false, const char* scaling = nullptr);
 
 }  // namespace fd::eval

@@ -6,6 +6,8 @@
 #include <cstdint>
 #include <string>
 
+#include "fusiondepth/io/json_fwd.h"
+
 namespace fd::eval {
 
 struct DepthErrorOptions {
@@ -46,10 +48,13 @@ std::string table_header();
 std::string table_row(const DepthErrors& errors, const std::string& label = "");
 
 // {"abs_rel":..,"sq_rel":..,"rmse":..,"rmse_log":..,"a1":..,"a2":..,"a3":..,"frames":N,
-//  "median_scaling":bool,"scaling":S} followed by `extra_fields` (already formatted "\"k\":v"
-//  pairs, comma-separated) when given. S says how the depth was scaled: `scaling` when given
-//  ("mvs_alignment"), else "median" or "metric".
-std::string errors_json(const DepthErrors& errors, int64_t frames, bool median_scaling,
-                        const std::string& extra_fields = "", const char* scaling = nullptr);
+//  "median_scaling":bool,"scaling":S}; a caller adds its own keys after these. S says how the
+// depth was scaled: `scaling` when given ("mvs_alignment"), else "median" or "metric".
+io::Json errors_json(const DepthErrors& errors, int64_t frames, bool median_scaling,
+                     const char* scaling = nullptr);
+
+// The seven metrics of an errors_json object (null reads as NaN). Throws std::invalid_argument
+// naming `what` and the key when one is missing or not a number.
+DepthErrors errors_from_json(const io::Json& json, const std::string& what);
 
 }  // namespace fd::eval

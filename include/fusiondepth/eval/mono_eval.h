@@ -37,6 +37,9 @@ struct MonoEvalResult {
 // inverse depth to the GT resolution (as Monodepth2's evaluation), and computes the table.
 MonoEvalResult evaluate_mono(const MonoEvalOptions& options);
 
+// JSON of a monocular evaluation: errors_json of every frame, then "groups".
+io::Json mono_json(const MonoEvalResult& result);
+
 struct InferOptions {
   nets::DepthNetOptions depth;
   std::string checkpoint;

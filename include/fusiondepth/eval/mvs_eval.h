@@ -50,10 +50,10 @@ struct MvsEvalResult {
   double seconds_per_frame = 0;   // MVSNet forward
 };
 
-// The JSON fields evaluate --mode mvs adds to the table's entry (no braces): coverage, confident,
+// JSON of an MVS evaluation: errors_json of all pixels, then coverage, confident,
 // confident_entropy, groups, group_uncertainty, ause, ause_entropy, sparsification_skipped and both
 // sparsification curves.
-std::string mvs_json_fields(const MvsEvalResult& result, bool median_scaling);
+io::Json mvs_json(const MvsEvalResult& result, bool median_scaling);
 
 MvsEvalResult evaluate_mvs(const MvsEvalOptions& options);
 

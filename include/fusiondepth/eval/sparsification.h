@@ -63,17 +63,13 @@ class SparsificationAccumulator {
   int64_t frames_ = 0;
 };
 
-// A number as JSON: %.9g, or null when not finite.
-std::string json_number(double v);
-
 // {"abs_rel":..,"rmse":..,"one_minus_a1":..} of the keys present (an AUSE or AURG map), in the
-// reporting order, with json_number.
-std::string metric_values_json(const std::map<std::string, double>& values);
+// reporting order; non-finite numbers are written as null.
+io::Json metric_values_json(const std::map<std::string, double>& values);
 
 // {"ause":{"abs_rel":..,"rmse":..,"one_minus_a1":..},"aurg":{..},"fractions":[..],
-//  "curve":{"abs_rel":[..],..},"oracle":{..},"random":{..},"frames":N}; numbers as %.9g,
-// non-finite ones as null.
-std::string sparsification_json(const SparsificationCurves& curves);
+//  "curve":{"abs_rel":[..],..},"oracle":{..},"random":{..},"frames":N}.
+io::Json sparsification_json(const SparsificationCurves& curves);
 
 // A 640x400 line plot of `metric` (one of sparsification_metrics()) against the removed fraction:
 // per series its curve (solid) and its oracle (dashed, lighter, same colour), and the random curve
