@@ -48,6 +48,8 @@ set(FD_SOURCES
   src/geometry/voxel_grid.cpp
   src/io/image.cpp
   src/io/json.cpp
+  src/io/plot.cpp
+  src/io/preview.cpp
   src/io/npy.cpp
   src/io/pfm.cpp
   src/io/colormap.cpp
@@ -77,6 +79,7 @@ set(FD_SOURCES
   src/train/adam.cpp
   src/train/checkpoint.cpp
   src/train/distributed.cpp
+  src/train/learning_curve.cpp
   src/train/loop.cpp
   src/train/mono_trainer.cpp
   src/train/mvs_trainer.cpp

@@ -140,6 +140,7 @@ echo
   constant_baseline="$out/constant.json" dense_gt_vs_velodyne="$out/velodyne_gt.json" --meta "low_texture_grain=$grain"
 echo
 echo "each evaluation's whole report: $out/*.txt; previews: $out/{mono,mvs,fusion}/eval_*/previews/"
+echo "learning curves: $out/{mono,mvs,mvs_pd,fusion,fusion_pd}/learning_curve.png"
 echo "sparsification curves (before/after refinement): $out/fusion/eval_fused/sparsification_*.png"
 echo "streaming inference: $out/infer_09/ (NNNNNN.png depth, NNNNNN_std.png, NNNNNN_preview.png, previews.avi,"
 echo "  fused_points.ply and its rendering fused_points_view.png)"

@@ -14,6 +14,7 @@ PACKAGES=(
   libgoogle-perftools-dev  # tcmalloc_minimal
   libopencv-dev libeigen3-dev libyaml-cpp-dev libcli11-dev
   nlohmann-json3-dev    # every JSON the program writes and reads
+  gnuplot-nox           # the plots: learning curves, sparsification curves
   libgtest-dev libgmock-dev libbenchmark-dev
   clang libclang-rt-14-dev   # scripts/fuzz.sh: libFuzzer, ASan, UBSan
   python3-torch         # torchrun launches (dist test), torch.jit.load of exports (product test)

@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cstdio>
 #include <filesystem>
 #include <set>
 
@@ -15,6 +16,7 @@
 #include "fusiondepth/fusion/fusion.h"
 #include "fusiondepth/io/colormap.h"
 #include "fusiondepth/io/image.h"
+#include "fusiondepth/io/preview.h"
 #include "fusiondepth/io/json.h"
 #include "fusiondepth/io/text.h"
 #include "fusiondepth/nets/cas_mvsnet.h"
@@ -188,12 +190,18 @@ FusedEvalResult evaluate_fused(const FusedEvalOptions& o) {
                                 F::InterpolateFuncOptions().size(size).mode(torch::kBilinear).align_corners(false))[0];
       const double s = io::inverse_depth_scale(gt);
       const double umax = std::max(u_before.max().item<double>(), 1e-6);
-      auto panel = torch::cat({rgb, io::colorize_depth(gt, s), io::colorize_depth(mono * mono_errors.scale, s),
-                               io::colorize_depth(mvs, s), io::colorize_depth(fused * frame.errors.scale, s),
-                               refined_mask.unsqueeze(0).expand({3, -1, -1}),
-                               io::apply_colormap(u_before, 0, umax, io::Colormap::kViridis),
-                               io::apply_colormap(u_after, 0, umax, io::Colormap::kViridis)},
-                              1);
+      const auto depth = io::depth_scale(s);
+      const auto uncertainty = io::value_scale("std / depth", 0, umax);
+      io::PreviewSheet sheet(/*side_by_side=*/false);
+      sheet.add("image", rgb);
+      sheet.add("ground truth", io::colorize_depth(gt, s), depth);
+      sheet.add("DepthNet", io::colorize_depth(mono * mono_errors.scale, s), depth);
+      sheet.add("MVSNet", io::colorize_depth(mvs, s), depth);
+      sheet.add("fused", io::colorize_depth(fused * frame.errors.scale, s), depth);
+      sheet.add("refined pixels (white)", refined_mask.unsqueeze(0).expand({3, -1, -1}).to(torch::kFloat32));
+      sheet.add("uncertainty: DepthNet", io::apply_colormap(u_before, 0, umax, io::Colormap::kViridis), uncertainty);
+      sheet.add("uncertainty: fused", io::apply_colormap(u_after, 0, umax, io::Colormap::kViridis), uncertainty);
+      const auto panel = sheet.image();
       io::write_rgb((fs::path(o.out_dir) / "previews" / (name + ".png")).string(), panel);
     }
   }
@@ -238,8 +246,12 @@ FusedEvalResult evaluate_fused(const FusedEvalOptions& o) {
     write_frame_csv((fs::path(o.out_dir) / "frames.csv").string(), result.fused.frames);
     write_frame_csv((fs::path(o.out_dir) / "frames_mono.csv").string(), mono_frames);
     for (const char* m : {"abs_rel", "rmse", "one_minus_a1"}) {
-      write_sparsification_plot((fs::path(o.out_dir) / (std::string("sparsification_") + m + ".png")).string(),
-                                {{"before", &result.before}, {"after", &result.after}}, m);
+      try {  // a plot that cannot be drawn (no gnuplot) costs the picture, not the evaluation
+        write_sparsification_plot((fs::path(o.out_dir) / (std::string("sparsification_") + m + ".png")).string(),
+                                  {{"before", &result.before}, {"after", &result.after}}, m);
+      } catch (const core::FileError& e) {
+        std::fprintf(stderr, "warning: %s\n", e.what());
+      }
     }
   }
   return result;

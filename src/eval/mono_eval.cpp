@@ -12,6 +12,7 @@
 #include "fusiondepth/data/kitti_odometry.h"
 #include "fusiondepth/io/colormap.h"
 #include "fusiondepth/io/image.h"
+#include "fusiondepth/io/preview.h"
 #include "fusiondepth/io/json.h"
 #include "fusiondepth/io/text.h"
 #include "fusiondepth/nets/depth_net.h"
@@ -104,7 +105,12 @@ MonoEvalResult evaluate_mono(const MonoEvalOptions& o) {
                                     .align_corners(false))[0];
       auto shown = pred * frame.errors.scale;
       const double scale = io::inverse_depth_scale(gt);  // GT and prediction on one colour scale
-      auto panel = torch::cat({rgb, io::colorize_depth(gt, scale), io::colorize_depth(shown, scale)}, 1);
+      io::PreviewSheet sheet(/*side_by_side=*/false);
+      sheet.add("image", rgb);
+      sheet.add("ground truth", io::colorize_depth(gt, scale), io::depth_scale(scale));
+      sheet.add(frame.errors.scale != 1.0 ? "DepthNet (median-scaled)" : "DepthNet", io::colorize_depth(shown, scale),
+                io::depth_scale(scale));
+      const auto panel = sheet.image();
       io::write_rgb((fs::path(o.out_dir) / "previews" / (name + ".png")).string(), panel);
     }
   }

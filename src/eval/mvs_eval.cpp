@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cstdio>
 #include <cmath>
 #include <filesystem>
 
@@ -13,6 +14,7 @@
 #include "fusiondepth/data/synthetic.h"
 #include "fusiondepth/io/colormap.h"
 #include "fusiondepth/io/image.h"
+#include "fusiondepth/io/preview.h"
 #include "fusiondepth/io/json.h"
 #include "fusiondepth/io/text.h"
 #include "fusiondepth/nets/cas_mvsnet.h"
@@ -142,8 +144,14 @@ MvsEvalResult evaluate_mvs(const MvsEvalOptions& o) {
                                                           .size(std::vector<int64_t>{gt.size(0), gt.size(1)})
                                                           .mode(torch::kBilinear)
                                                           .align_corners(false))[0];
-      auto unc = io::apply_colormap(u, u.min().item<double>(), u.max().item<double>(), io::Colormap::kViridis);
-      auto panel = torch::cat({rgb, io::colorize_depth(gt, scale), io::colorize_depth(pred, scale), unc}, 1);
+      const double u_min = u.min().item<double>(), u_max = u.max().item<double>();
+      io::PreviewSheet sheet(/*side_by_side=*/false);
+      sheet.add("image", rgb);
+      sheet.add("ground truth", io::colorize_depth(gt, scale), io::depth_scale(scale));
+      sheet.add("MVSNet", io::colorize_depth(pred, scale), io::depth_scale(scale));
+      sheet.add("uncertainty", io::apply_colormap(u, u_min, u_max, io::Colormap::kViridis),
+                io::value_scale(last.log_var.defined() ? "log-variance" : "minus confidence", u_min, u_max));
+      const auto panel = sheet.image();
       io::write_rgb((fs::path(o.out_dir) / "previews" / (name + ".png")).string(), panel);
     }
   }
@@ -165,9 +173,13 @@ MvsEvalResult evaluate_mvs(const MvsEvalOptions& o) {
     write_frame_csv((fs::path(o.out_dir) / "frames.csv").string(), result.all.frames);
     for (const auto& m : sparsification_metrics()) {
       if (by_uncertainty.count() == 0 || by_entropy.count() == 0) continue;  // nothing to draw
-      write_sparsification_plot((fs::path(o.out_dir) / ("sparsification_" + m + ".png")).string(),
-                                {{"uncertainty", &result.sparsification}, {"entropy", &result.sparsification_entropy}},
-                                m);
+      try {  // a plot that cannot be drawn (no gnuplot) costs the picture, not the evaluation
+        write_sparsification_plot((fs::path(o.out_dir) / ("sparsification_" + m + ".png")).string(),
+                                  {{"uncertainty", &result.sparsification}, {"entropy", &result.sparsification_entropy}},
+                                  m);
+      } catch (const core::FileError& e) {
+        std::fprintf(stderr, "warning: %s\n", e.what());
+      }
     }
   }
   return result;

@@ -10,8 +10,8 @@
 #include <filesystem>
 
 #include "fusiondepth/core/check.h"
-#include "fusiondepth/io/image.h"
 #include "fusiondepth/io/json.h"
+#include "fusiondepth/io/plot.h"
 #include "fusiondepth/io/text.h"
 
 namespace fd::eval {
@@ -135,84 +135,6 @@ io::Json json_metric_object(const std::map<std::string, Value>& values) {
   }
   return out;
 }
-
-// ---------------------------------------------------------------------------------------------
-// A tiny raster canvas: float [3,H,W] RGB in [0,1], white.
-
-struct Rgb {
-  float r, g, b;
-};
-
-Rgb lighter(const Rgb& c, float amount) {
-  return {c.r + (1 - c.r) * amount, c.g + (1 - c.g) * amount, c.b + (1 - c.b) * amount};
-}
-
-class Canvas {
- public:
-  Canvas(int width, int height)
-      : width_(width),
-        height_(height),
-        image_(torch::ones({3, static_cast<int64_t>(height), static_cast<int64_t>(width)},
-                           torch::kFloat32)),
-        data_(image_.data_ptr<float>()) {}
-
-  int width() const { return width_; }
-  int height() const { return height_; }
-  const torch::Tensor& image() const { return image_; }
-
-  void set(int x, int y, const Rgb& c) {
-    if (x < 0 || y < 0 || x >= width_ || y >= height_) return;
-    const int64_t plane = static_cast<int64_t>(width_) * height_;
-    const int64_t i = static_cast<int64_t>(y) * width_ + x;
-    data_[i] = c.r;
-    data_[plane + i] = c.g;
-    data_[2 * plane + i] = c.b;
-  }
-
-  // A square brush `thickness` pixels wide centred on (x, y).
-  void brush(int x, int y, const Rgb& c, int thickness) {
-    const int lo = -(thickness - 1) / 2;
-    for (int oy = lo; oy < lo + thickness; ++oy) {
-      for (int ox = lo; ox < lo + thickness; ++ox) set(x + ox, y + oy, c);
-    }
-  }
-
-  // Bresenham from (x0,y0) to (x1,y1). With dash > 0 the pixels are drawn for `dash` pixels of
-  // length, then skipped for `gap`; `phase` (when given) carries the length along a polyline.
-  void line(int x0, int y0, int x1, int y1, const Rgb& c, int thickness, double dash = 0,
-            double gap = 0, double* phase = nullptr) {
-    static const double kDiagonal = std::sqrt(2.0);
-    const int dx = std::abs(x1 - x0), sx = x0 < x1 ? 1 : -1;
-    const int dy = -std::abs(y1 - y0), sy = y0 < y1 ? 1 : -1;
-    int err = dx + dy;
-    double length = phase != nullptr ? *phase : 0.0;
-    int x = x0, y = y0;
-    while (true) {
-      if (dash <= 0 || std::fmod(length, dash + gap) < dash) brush(x, y, c, thickness);
-      if (x == x1 && y == y1) break;
-      const int e2 = 2 * err;
-      bool moved_x = false, moved_y = false;
-      if (e2 >= dy) {
-        err += dy;
-        x += sx;
-        moved_x = true;
-      }
-      if (e2 <= dx) {
-        err += dx;
-        y += sy;
-        moved_y = true;
-      }
-      length += moved_x && moved_y ? kDiagonal : 1.0;
-    }
-    if (phase != nullptr) *phase = length;
-  }
-
- private:
-  int width_;
-  int height_;
-  torch::Tensor image_;
-  float* data_;
-};
 
 std::string csv_name(std::string name) {
   for (auto& ch : name) {
@@ -390,72 +312,6 @@ void write_sparsification_plot(
                      &values_of(curves->random, metric, size, "random curve", owner)});
   }
 
-  // Y range: 0 to 1.05 * the largest drawn value.
-  double y_max = 0;
-  const auto track = [&](const std::vector<double>& values) {
-    for (double v : values) {
-      if (std::isfinite(v)) y_max = std::max(y_max, v);
-    }
-  };
-  for (const auto& l : lines) {
-    track(*l.curve);
-    track(*l.oracle);
-  }
-  track(*lines.front().random);
-  y_max = y_max > 0 ? 1.05 * y_max : 1.0;
-
-  constexpr int kWidth = 640, kHeight = 400;
-  constexpr int kLeft = 50, kRight = 20, kTop = 20, kBottom = 40;
-  constexpr int kPlotWidth = kWidth - kLeft - kRight, kPlotHeight = kHeight - kTop - kBottom;
-  Canvas canvas(kWidth, kHeight);
-  const auto px = [&](double x) {
-    return static_cast<int>(std::lround(kLeft + std::clamp(x, 0.0, 1.0) * kPlotWidth));
-  };
-  const auto py = [&](double y) {
-    const double t = std::clamp(y / y_max, 0.0, 1.0);
-    return static_cast<int>(std::lround(kTop + (1.0 - t) * kPlotHeight));
-  };
-
-  // Grid (x every 0.2, y every quarter of the range), then the axes box.
-  const Rgb grid{0.86f, 0.86f, 0.86f};
-  for (int i = 0; i <= 5; ++i) {
-    const int x = px(0.2 * i);
-    canvas.line(x, py(0), x, py(y_max), grid, 1);
-  }
-  for (int i = 0; i <= 4; ++i) {
-    const int y = py(0.25 * i * y_max);
-    canvas.line(px(0), y, px(1), y, grid, 1);
-  }
-  const Rgb black{0.f, 0.f, 0.f};
-  canvas.line(kLeft, kTop, kLeft + kPlotWidth, kTop, black, 1);
-  canvas.line(kLeft, kTop + kPlotHeight, kLeft + kPlotWidth, kTop + kPlotHeight, black, 1);
-  canvas.line(kLeft, kTop, kLeft, kTop + kPlotHeight, black, 1);
-  canvas.line(kLeft + kPlotWidth, kTop, kLeft + kPlotWidth, kTop + kPlotHeight, black, 1);
-
-  const auto polyline = [&](const std::vector<double>& values, const Rgb& colour, bool dashed) {
-    double phase = 0;
-    if (values.size() == 1 && std::isfinite(values[0])) {
-      canvas.brush(px(fractions[0]), py(values[0]), colour, 3);
-    }
-    for (size_t i = 0; i + 1 < values.size(); ++i) {
-      if (!std::isfinite(values[i]) || !std::isfinite(values[i + 1])) continue;
-      canvas.line(px(fractions[i]), py(values[i]), px(fractions[i + 1]), py(values[i + 1]),
-                  colour, 2, dashed ? 8.0 : 0.0, dashed ? 5.0 : 0.0, &phase);
-    }
-  };
-  static const Rgb kPalette[] = {{0.12f, 0.47f, 0.71f}, {0.84f, 0.15f, 0.16f},
-                                 {0.17f, 0.63f, 0.17f}, {1.00f, 0.50f, 0.05f},
-                                 {0.58f, 0.40f, 0.74f}, {0.55f, 0.34f, 0.29f},
-                                 {0.89f, 0.47f, 0.76f}, {0.09f, 0.75f, 0.81f}};
-  constexpr size_t kColours = sizeof(kPalette) / sizeof(kPalette[0]);
-  polyline(*lines.front().random, Rgb{0.55f, 0.55f, 0.55f}, false);
-  for (size_t s = 0; s < lines.size(); ++s) {
-    const Rgb colour = kPalette[s % kColours];
-    polyline(*lines[s].oracle, lighter(colour, 0.45f), true);
-    polyline(*lines[s].curve, colour, false);
-  }
-  io::write_rgb(png_path, canvas.image());
-
   std::string csv = "fraction";
   for (const auto& entry : series) {
     const auto name = csv_name(entry.first);
@@ -471,6 +327,40 @@ void write_sparsification_plot(
     csv += "\n";
   }
   io::write_file_atomic(std::filesystem::path(png_path).replace_extension(".csv").string(), csv);
+
+  // Per series its curve (solid) and oracle (dashed, same colour); the first series' random
+  // ranking in grey.
+  static const std::map<std::string, std::string> kAxis = {
+      {"abs_rel", "Abs Rel"}, {"rmse", "RMSE (m)"}, {"one_minus_a1", "1 - d1 (share of pixels off by > 25%)"}};
+  std::vector<io::PlotLine> plot;
+  for (size_t s = 0; s < lines.size(); ++s) {
+    io::PlotLine curve, oracle;
+    curve.title = series[s].first;
+    oracle.title = series[s].first + ": oracle";
+    curve.x = oracle.x = fractions;
+    curve.y = *lines[s].curve;
+    oracle.y = *lines[s].oracle;
+    curve.color = oracle.color = static_cast<int>(s);
+    oracle.dashed = true;
+    plot.push_back(curve);
+    plot.push_back(oracle);
+  }
+  io::PlotLine random;
+  random.title = series.front().first + ": random order";
+  random.x = fractions;
+  random.y = *lines.front().random;
+  random.grey = true;
+  plot.push_back(random);
+  io::PlotOptions po;
+  po.title = "sparsification: " + kAxis.at(metric) + " of the pixels kept";
+  po.xlabel = "fraction of pixels removed, most uncertain first";
+  po.ylabel = kAxis.at(metric);
+  po.y_from_zero = true;
+  po.x_min = 0;
+  po.x_max = 1;
+  po.width = 640;
+  po.height = 400;
+  io::write_line_plot(png_path, po, plot);
 }
 
 }  // namespace fd::eval

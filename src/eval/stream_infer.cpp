@@ -16,6 +16,7 @@
 #include "fusiondepth/geometry/voxel_grid.h"
 #include "fusiondepth/io/colormap.h"
 #include "fusiondepth/io/image.h"
+#include "fusiondepth/io/preview.h"
 #include "fusiondepth/io/npy.h"
 #include "fusiondepth/io/ply.h"
 #include "fusiondepth/io/point_render.h"
@@ -110,13 +111,18 @@ class Writer {
       if (std_m.defined()) io::write_npy(stem + "_std.npy", std_m.contiguous());
     }
     if (o_.previews || video_) {
-      std::vector<torch::Tensor> panel{f.image, io::colorize_depth(out.depth)};
+      io::PreviewSheet sheet(/*side_by_side=*/true);
+      sheet.add("input", f.image);
+      const double scale = io::inverse_depth_scale(out.depth);
+      sheet.add(out.fused ? "fused depth" : "DepthNet depth", io::colorize_depth(out.depth, scale),
+                io::depth_scale(scale));
       if (out.inv_std.defined()) {
         const auto rel = (out.inv_std * out.depth).to(torch::kFloat32);  // sigma_z / z
         const double top = std::max(1e-6, torch::quantile(rel.flatten(), 0.95).item<double>());
-        panel.push_back(io::apply_colormap(rel, 0.0, top, io::Colormap::kViridis));
+        sheet.add("uncertainty", io::apply_colormap(rel, 0.0, top, io::Colormap::kViridis),
+                  io::value_scale("std / depth", 0.0, top));
       }
-      const auto image = torch::cat(panel, 2);
+      const auto image = sheet.image();
       if (o_.previews) io::write_rgb(stem + "_preview.png", image);
       if (video_) video_->write(image);
     }

@@ -28,6 +28,7 @@
 #include "fusiondepth/io/text.h"
 #include "fusiondepth/train/adam.h"
 #include "fusiondepth/train/distributed.h"
+#include "fusiondepth/train/learning_curve.h"
 
 namespace fd::train {
 
@@ -348,6 +349,7 @@ TrainResult run_training(TrainLoop& loop) {
   if (main_rank) log = std::make_unique<CsvLog>((out_dir / "log.csv").string(), header, resuming ? state.step : -1);
 
   // Collective: every rank calls it; rank 0 writes.
+  bool curve_warned = false;
   auto checkpoint = [&]() {
     const auto path = (out_dir / ("ckpt_" + std::to_string(state.step) + ".pt")).string();
     if (loop.rng) state.augment_rng = loop.rng->state();
@@ -366,6 +368,15 @@ TrainResult run_training(TrainLoop& loop) {
     fs::create_hard_link(path, tmp);
     fs::rename(tmp, last);
     prune_checkpoints(out_dir, o.keep_checkpoints);
+    // The learning curve beside log.csv, redrawn with every checkpoint. A picture that cannot be
+    // drawn (no gnuplot) is said once and costs nothing else.
+    try {
+      write_learning_curve((out_dir / "log.csv").string(), (out_dir / "learning_curve.png").string(),
+                           loop.name + ": " + out_dir.string());
+    } catch (const core::FileError& e) {
+      if (!curve_warned) std::fprintf(stderr, "\n%s: warning: %s\n", loop.name.c_str(), e.what());
+      curve_warned = true;
+    }
   };
 
   // SIGINT/SIGTERM: finish the step, write a checkpoint, stop (a second signal kills at once).
@@ -476,8 +487,12 @@ TrainResult run_training(TrainLoop& loop) {
     row += "," + format_double(lr) + "," + format_double(ips) + "," + format_double(last_val) + "," +
            std::to_string(state.skipped_steps);
     if (log) log->row(row);
-    char extra[96];
-    std::snprintf(extra, sizeof(extra), "loss %.4f lr %.1e %.2f img/s", value, lr, ips);
+    char extra[128];
+    if (std::isfinite(last_val)) {
+      std::snprintf(extra, sizeof(extra), "loss %.4f val %.4f lr %.1e %.2f img/s", value, last_val, lr, ips);
+    } else {
+      std::snprintf(extra, sizeof(extra), "loss %.4f lr %.1e %.2f img/s", value, lr, ips);
+    }
     progress.step(1, extra);
     const bool written = (o.checkpoint_every > 0 && state.step % o.checkpoint_every == 0) || state.step == total;
     if (written) checkpoint();

@@ -18,6 +18,7 @@
 #include "fusiondepth/geometry/voxel_grid.h"
 #include "fusiondepth/io/image.h"
 #include "fusiondepth/io/ply.h"
+#include "fusiondepth/io/preview.h"
 #include "fusiondepth/io/point_render.h"
 #include "fusiondepth/io/video.h"
 #include "fusiondepth/nets/cas_mvsnet.h"
@@ -315,7 +316,8 @@ TEST_F(StreamFixture, FusedInferenceOnAVideoMatchesTheImageFolder) {
     EXPECT_LT(((db - da).abs() / da.clamp_min(0.1)).mean().item<double>(), 0.05) << name;
     EXPECT_TRUE(fs::exists(out_video + "/" + name + "_std.png"));
     const auto preview = io::read_rgb(out_video + "/" + name + "_preview.png");
-    EXPECT_EQ(preview.sizes(), (std::vector<int64_t>{3, 64, 3 * 128}));  // input | depth | uncertainty
+    // input | depth | uncertainty, the colour bars of depth and uncertainty under them
+    EXPECT_EQ(preview.sizes(), (std::vector<int64_t>{3, 64 + io::PreviewSheet::kBarHeight, 3 * 128}));
   }
   // The preview video has every frame.
   io::VideoReader previews(*dir + "/previews.avi");

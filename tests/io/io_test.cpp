@@ -10,9 +10,12 @@
 #include "fusiondepth/core/check.h"
 #include "fusiondepth/io/colormap.h"
 #include "fusiondepth/io/image.h"
+#include "fusiondepth/io/json.h"
 #include "fusiondepth/io/npy.h"
 #include "fusiondepth/io/pfm.h"
+#include "fusiondepth/io/plot.h"
 #include "fusiondepth/io/ply.h"
+#include "fusiondepth/io/preview.h"
 #include "fusiondepth/io/text.h"
 #include "test_utils.h"
 
@@ -239,6 +242,103 @@ TEST(Text, ParsesNumbersWithPositionsAndWritesAtomically) {
   EXPECT_THROW(write_file_atomic("/proc/fusiondepth/x.txt", "x"), core::FileError);
   EXPECT_NE(error_of([] { read_lines("/nonexistent/file.txt"); }).find("/nonexistent/file.txt"),
             std::string::npos);
+}
+
+TEST(Json, WritesOneLineReadsBackAndNamesBadFiles) {
+  const auto dir = temp_dir();
+  const Json value = {{"b", 1}, {"a", {1.5, NAN}}, {"label", "x"}};
+  write_json(dir + "/r.json", value);
+  const auto lines = read_lines(dir + "/r.json");
+  ASSERT_EQ(lines.size(), 1u);
+  EXPECT_EQ(lines[0], "{\"b\":1,\"a\":[1.5,null],\"label\":\"x\"}");  // keys in the order they were set
+  const Json back = read_json(dir + "/r.json");
+  EXPECT_EQ(back.at("b"), 1);
+  EXPECT_TRUE(back.at("a")[1].is_null());
+  write_file_atomic(dir + "/bad.json", "{\"a\": ");
+  EXPECT_NE(error_of([&] { read_json(dir + "/bad.json"); }).find(dir + "/bad.json: not valid JSON"), std::string::npos);
+  EXPECT_THROW(read_json(dir + "/missing.json"), core::FileError);
+}
+
+TEST(Plot, DrawsLinesWithAxesAndRefusesBadInput) {
+  ASSERT_TRUE(plotting_available()) << "gnuplot is not on the PATH (scripts/setup.sh installs gnuplot-nox)";
+  const auto dir = temp_dir();
+  PlotLine a, b;
+  a.title = "a";
+  a.x = {0, 1, 2, 3};
+  a.y = {1, 0.5, NAN, 0.1};  // the NaN is left out
+  b.title = "b's rate";
+  b.x = {0, 3};
+  b.y = {1e-4, 1e-5};
+  b.right_axis = true;
+  b.dashed = true;
+  PlotOptions o;
+  o.title = "title";
+  o.xlabel = "step";
+  o.ylabel = "loss";
+  o.y2label = "lr";
+  o.log_y2 = true;
+  write_line_plot(dir + "/p/plot.png", o, {a, b});
+  const auto size = read_image_size(dir + "/p/plot.png");
+  EXPECT_EQ(size.width, 800);
+  EXPECT_EQ(size.height, 500);
+  const auto image = read_rgb(dir + "/p/plot.png");
+  EXPECT_EQ(image[0][0][0].item<float>(), 1.0f);  // white background
+  // Lines, axes and text are drawn: a good share of pixels is not white.
+  const double drawn = (image.sum(0) < 2.9).to(torch::kFloat64).mean().item<double>();
+  EXPECT_GT(drawn, 0.01);
+  for (const auto& e : std::filesystem::directory_iterator(dir + "/p")) {
+    EXPECT_EQ(e.path().filename().string(), "plot.png") << "leftover temporary file";
+  }
+  PlotLine bad = a;
+  bad.y.pop_back();
+  EXPECT_THROW(write_line_plot(dir + "/x.png", o, {bad}), std::invalid_argument);
+  PlotLine empty;
+  empty.x = {1};
+  empty.y = {NAN};
+  EXPECT_THROW(write_line_plot(dir + "/x.png", o, {empty}), std::invalid_argument);
+  // No gnuplot: a FileError naming the file and the package, nothing written.
+  const std::string path = std::getenv("PATH");
+  setenv("PATH", "/nonexistent", 1);
+  const auto msg = error_of([&] { write_line_plot(dir + "/nogp.png", o, {a}); });
+  setenv("PATH", path.c_str(), 1);
+  EXPECT_NE(msg.find(dir + "/nogp.png: gnuplot not found"), std::string::npos) << msg;
+  EXPECT_FALSE(std::filesystem::exists(dir + "/nogp.png"));
+}
+
+TEST(PreviewSheet, LabelsPanelsAndDrawsColourBars) {
+  const auto rgb = torch::full({3, 48, 96}, 0.5f);
+  const auto depth = torch::full({48, 96}, 10.0f);
+  // Side by side: panel widths add up, one bar row under them.
+  PreviewSheet row(/*side_by_side=*/true);
+  row.add("input", rgb);
+  row.add("depth", colorize_depth(depth, 0.2), depth_scale(0.2));
+  const auto a = row.image();
+  EXPECT_EQ(a.sizes(), (std::vector<int64_t>{3, 48 + PreviewSheet::kBarHeight, 2 * 96}));
+  // The label is written on the panel (white text on a darkened box), the rest is untouched.
+  const auto corner = a.index({torch::indexing::Slice(), torch::indexing::Slice(0, 12), torch::indexing::Slice(0, 30)});
+  EXPECT_GT(corner.max().item<float>(), 0.9f);
+  EXPECT_LT(corner.min().item<float>(), 0.3f);
+  EXPECT_NEAR(a[0][40][80].item<float>(), 0.5f, 1.0f / 255);
+  // No bar under the photo (white), a gradient under the depth panel: dark far (left), bright near.
+  const int y = 48 + 10;
+  EXPECT_EQ(a.index({torch::indexing::Slice(), y, 50}).min().item<float>(), 1.0f);
+  const auto far = a.index({torch::indexing::Slice(), y, 96 + 45}).sum().item<float>();
+  const auto near = a.index({torch::indexing::Slice(), y, 2 * 96 - 10}).sum().item<float>();
+  EXPECT_LT(far, near);
+  // Stacked: heights add up, panels sharing a scale share one bar.
+  PreviewSheet column(/*side_by_side=*/false);
+  column.add("gt", colorize_depth(depth, 0.2), depth_scale(0.2));
+  column.add("pred", colorize_depth(depth, 0.2), depth_scale(0.2));
+  column.add("std", rgb, value_scale("std / depth", 0, 0.3));
+  EXPECT_EQ(column.image().sizes(), (std::vector<int64_t>{3, 3 * 48 + PreviewSheet::kBarHeight, 96}));
+  PreviewSheet plain(/*side_by_side=*/false);
+  plain.add("a", rgb);
+  EXPECT_EQ(plain.image().sizes(), rgb.sizes());  // no scale, no bar
+  PreviewSheet mismatched(/*side_by_side=*/true);
+  mismatched.add("a", rgb);
+  mismatched.add("b", torch::zeros({3, 24, 96}));
+  EXPECT_THROW(mismatched.image(), std::invalid_argument);
+  EXPECT_THROW(PreviewSheet(true).image(), std::invalid_argument);
 }
 
 }  // namespace

@@ -12,11 +12,14 @@
 #include <sstream>
 
 #include "fusiondepth/core/autocast.h"
+#include "fusiondepth/core/check.h"
 #include "fusiondepth/core/runtime.h"
 #include "fusiondepth/core/signals.h"
+#include "fusiondepth/io/image.h"
 #include "fusiondepth/io/text.h"
 #include "fusiondepth/train/adam.h"
 #include "fusiondepth/train/distributed.h"
+#include "fusiondepth/train/learning_curve.h"
 #include "fusiondepth/train/loop.h"
 #include "test_utils.h"
 
@@ -230,6 +233,8 @@ TEST(TrainLoop, SkipsNonFiniteStepsAndStopsAfterTooMany) {
   ASSERT_EQ(log.size(), 7u);
   EXPECT_NE(log[4].find("nan"), std::string::npos) << log[4];  // step 3's loss is logged as nan
   EXPECT_EQ(log[6].substr(log[6].rfind(',') + 1), "2");        // skipped count
+  // The learning curve is drawn beside log.csv with the checkpoint (the NaN steps left out).
+  EXPECT_EQ(io::read_image_size(dir + "/learning_curve.png").width, 800);
 
   // A skipped step leaves weights and BatchNorm statistics untouched.
   {
@@ -533,6 +538,27 @@ TEST(FusedAdam, FallsBackToLibTorchsStepOutsideTheFusedCase) {
       EXPECT_TRUE(torch::equal(actual[i], expected[i])) << "amsgrad " << amsgrad << ", parameter " << i;
     }
   }
+}
+
+TEST(LearningCurve, DrawsLossValidationAndRateAndNamesABadLog) {
+  const auto dir = temp_dir();
+  std::string csv = "step,epoch,loss,photometric,lr,images_per_s,val_loss,skipped\n";
+  for (int step = 1; step <= 40; ++step) {
+    csv += std::to_string(step) + ",0," + std::to_string(1.0 / step) + ",0.1," + (step > 30 ? "1e-5" : "1e-4") +
+           ",3.5," + (step % 10 == 0 ? std::to_string(1.2 / step) : std::string("nan")) + ",0\n";
+  }
+  io::write_file_atomic(dir + "/log.csv", csv);
+  write_learning_curve(dir + "/log.csv", dir + "/learning_curve.png", "train_mono: runs/x");
+  const auto image = io::read_rgb(dir + "/learning_curve.png");
+  EXPECT_EQ(image.sizes(), (std::vector<int64_t>{3, 500, 800}));
+  // The validation loss's marks are drawn in the second palette colour (tab10 orange, #ff7f0e).
+  const auto orange = (image[0] > 0.9) & (image[1] > 0.4) & (image[1] < 0.6) & (image[2] < 0.15);
+  EXPECT_GT(orange.sum().item<int64_t>(), 20);
+  io::write_file_atomic(dir + "/bad.csv", "step,loss\n1,0.5\n");
+  const auto msg = error_of([&] { write_learning_curve(dir + "/bad.csv", dir + "/bad.png", "x"); });
+  EXPECT_NE(msg.find(dir + "/bad.csv: no 'val_loss' column"), std::string::npos) << msg;
+  io::write_file_atomic(dir + "/empty.csv", "step,loss,val_loss,lr\n");
+  EXPECT_THROW(write_learning_curve(dir + "/empty.csv", dir + "/empty.png", "x"), core::FileError);
 }
 
 }  // namespace

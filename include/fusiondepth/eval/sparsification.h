@@ -71,12 +71,12 @@ io::Json metric_values_json(const std::map<std::string, double>& values);
 //  "curve":{"abs_rel":[..],..},"oracle":{..},"random":{..},"frames":N}.
 io::Json sparsification_json(const SparsificationCurves& curves);
 
-// A 640x400 line plot of `metric` (one of sparsification_metrics()) against the removed fraction:
-// per series its curve (solid) and its oracle (dashed, lighter, same colour), and the random curve
-// of the first series in grey; y from 0 to 1.05 * the largest drawn value; grid lines every 0.2
-// of x. No text: the numbers go to a CSV next to the image (png_path with the extension .csv):
-// fraction,<name>_curve,<name>_oracle,<name>_random,... one row per fraction. All series need the
-// same fractions.
+// The numbers of a plot of `metric` (one of sparsification_metrics()) against the removed
+// fraction as a CSV (png_path with the extension .csv): fraction,<name>_curve,<name>_oracle,
+// <name>_random,... one row per fraction; then the 640x400 plot itself (io::write_line_plot):
+// per series its curve (solid) and its oracle (dashed, same colour), and the random curve of the
+// first series in grey, with axes, labels and a legend. All series need the same fractions.
+// Throws FileError when gnuplot cannot draw it (the CSV is written by then).
 void write_sparsification_plot(
     const std::string& png_path,
     const std::vector<std::pair<std::string, const SparsificationCurves*>>& series,

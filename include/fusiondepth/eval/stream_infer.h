@@ -8,7 +8,8 @@
 //                                 float32 metres)
 //   NAME_std.png / NAME_std.npy   its standard deviation in metres, sigma_z / z^2 (first order from
 //                                 the inverse-depth std sigma_z; absent without uncertainty head)
-//   NAME_preview.png              input | depth | relative uncertainty (colour maps), side by side
+//   NAME_preview.png              input | depth | relative uncertainty (colour maps), side by side,
+//                                 labelled, with colour bars under them (io::PreviewSheet)
 //   frames.csv                    index, name, fused (0/1), refined fraction, scale, seconds
 //   fused_points.ply, fused_points_view.png   (fused --ply) the map and a rendered view of it
 // and optionally the previews as a video, and (fused) the refined points of all frames as one
