@@ -146,6 +146,7 @@ add_executable(fusiondepth_cli
   apps/cmd_train.cpp
   apps/cmd_infer.cpp
   apps/cmd_export.cpp
+  apps/cmd_config.cpp
   apps/cmd_report.cpp
 )
 set_target_properties(fusiondepth_cli PROPERTIES OUTPUT_NAME fusiondepth

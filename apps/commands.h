@@ -33,6 +33,7 @@ Runner add_train_mvs(CLI::App& app);
 Runner add_train_fusion(CLI::App& app);
 Runner add_infer(CLI::App& app);
 Runner add_export(CLI::App& app);
+Runner add_config(CLI::App& app);
 Runner add_report(CLI::App& app);
 
 }  // namespace fd::apps

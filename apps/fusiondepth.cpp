@@ -38,6 +38,8 @@ int main(int argc, char** argv) {
   add("evaluate", "Depth metrics (the paper's table) of predictions against ground truth",
       fd::apps::add_evaluate);
   add("report", "Collect evaluations' JSON into one report and print its tables", fd::apps::add_report);
+  add("config", "Print every config key with its default and doc, or a config resolved",
+      fd::apps::add_config);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

@@ -42,6 +42,20 @@ expect_error "report over an existing file" "report.json already holds a file.*-
   self="$work/self.json"
 expect_error "report of a file that is not JSON" "$work/make.log: not valid JSON" report --out "$work/r2.json" x="$work/make.log"
 expect_error "report entry without a name" "NAME=VALUE" report --out "$work/r2.json" "$work/self.json"
+# config: every key with its default and doc, parsing back; a config resolved with --set.
+"$bin" config --defaults > "$work/defaults.yaml" 2>&1
+check "config --defaults exits 0" test $? -eq 0
+check "config --defaults documents the keys" grep -q '^  root: ".*"  # dataset folder' "$work/defaults.yaml"
+"$bin" config --config "$work/defaults.yaml" --set train.batch_size=3 > "$work/resolved.yaml" 2>&1
+check "the defaults parse back as a config" grep -q '^  batch_size: 3$' "$work/resolved.yaml"
+# docs/config.md's examples, as written there.
+"$bin" config --config "$(dirname "$0")/../configs/kitti_odometry/mono.yaml" --set train.batch_size=4 > "$work/kitti.yaml" 2>&1
+check "config --config resolves a shipped config with --set" grep -q '^  batch_size: 4$' "$work/kitti.yaml"
+"$bin" config --defaults --markdown > "$work/config.md" 2>&1
+check "config --defaults --markdown: a table row per key" test "$(grep -c '^| `' "$work/config.md")" -gt 80
+expect_error "config without a source" "config needs --defaults or --config" config
+expect_error "config --set without --config" "config --set needs --config" config --defaults --set train.lr=1
+
 # Bad input: exit code 1 and one line naming the problem.
 expect_error "missing pred dir" "$work/nope" evaluate --pred-dir "$work/nope" --gt-dir "$gt"
 expect_error "bad preset" "preset" make_synthetic --out "$work/x" --preset moon

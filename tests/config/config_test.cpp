@@ -2,6 +2,8 @@
 
 #include <cstdlib>
 #include <filesystem>
+#include <fstream>
+#include <sstream>
 
 #include "fusiondepth/config/config.h"
 #include "fusiondepth/core/check.h"
@@ -175,6 +177,47 @@ TEST(Config, ShippedConfigsParse) {
     ++count;
   }
   EXPECT_GE(count, 2);
+}
+
+TEST(ConfigReference, DefaultsWithDocsParseBackAndEveryKeyHasADoc) {
+  const Config defaults;
+  const std::string plain = to_yaml(defaults);
+  const std::string documented = to_yaml(defaults, /*docs=*/true);
+  EXPECT_EQ(to_yaml(parse_config(documented, {}, "defaults")), plain);
+  // Every key line of the plain YAML is in the documented one, followed by a comment.
+  std::stringstream lines(plain);
+  std::string line;
+  int keys = 0;
+  while (std::getline(lines, line)) {
+    if (line.back() == ':') continue;  // a section
+    ++keys;
+    const auto at = documented.find(line + "  # ");
+    EXPECT_NE(at, std::string::npos) << "no doc for: " << line;
+  }
+  EXPECT_GT(keys, 80);
+  // The Markdown reference: one row per key, each with a doc.
+  const std::string md = reference_markdown(defaults);
+  int rows = 0;
+  for (size_t at = md.find("\n| `"); at != std::string::npos; at = md.find("\n| `", at + 1)) ++rows;
+  EXPECT_EQ(rows, keys);
+  EXPECT_NE(md.find("| `fusion.filter.a0` | `"), std::string::npos);
+  EXPECT_EQ(md.find("|  |"), std::string::npos) << "a key without a doc";
+}
+
+TEST(ConfigReference, DocsConfigMdIsTheGeneratedReference) {
+  const char* source = std::getenv("FD_SOURCE_DIR");
+  ASSERT_NE(source, nullptr) << "FD_SOURCE_DIR is set by ctest";
+  const std::string path = std::string(source) + "/docs/config.md";
+  std::ifstream in(path);
+  ASSERT_TRUE(in.good()) << path;
+  std::stringstream buffer;
+  buffer << in.rdbuf();
+  const std::string text = buffer.str();
+  const std::string marker = "<!-- generated: fusiondepth config --defaults --markdown -->\n";
+  const auto at = text.find(marker);
+  ASSERT_NE(at, std::string::npos) << path << " lacks the marker line " << marker;
+  EXPECT_EQ(text.substr(at + marker.size()), "\n" + reference_markdown(Config{}))
+      << path << " is out of date: regenerate the part after the marker with fusiondepth config --defaults --markdown";
 }
 
 TEST(Config, MissingFileNamesThePath) {

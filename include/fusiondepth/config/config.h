@@ -54,8 +54,13 @@ Config parse_config(const std::string& yaml_text, const std::vector<std::string>
 // Reads and parses a YAML file; a missing file is a FileError naming it.
 Config load_config(const std::string& path, const std::vector<std::string>& overrides = {});
 
-// The complete resolved config (every key, defaults included) as YAML.
-std::string to_yaml(const Config& config);
+// The complete resolved config (every key, defaults included) as YAML. docs = true adds each key's
+// one-line doc as a comment (fusiondepth config --defaults); the text parses back the same.
+std::string to_yaml(const Config& config, bool docs = false);
+
+// Every key of `config` as Markdown tables, one per section: full key, value, doc
+// (docs/config.md is this of the defaults).
+std::string reference_markdown(const Config& config);
 
 // Writes to_yaml(config) atomically.
 void save_config(const std::string& path, const Config& config);
