@@ -33,23 +33,43 @@ Runner add_evaluate(CLI::App& app) {
     eval::DepthErrorOptions metrics;
   };
   auto args = std::make_shared<Args>();
-  app.add_option("--pred-dir", args->pred_dir, "Predicted depth: NNNNNN.png (16-bit) or NNNNNN.npy");
-  app.add_option("--gt-dir", args->gt_dir, "Ground-truth depth: NNNNNN.png (16-bit, depth*256)");
-  app.add_flag("--median-scaling", args->metrics.median_scaling, "Per-image median scaling");
-  app.add_option("--min-depth", args->metrics.min_depth, "Minimum valid depth (m)")->capture_default_str();
-  app.add_option("--max-depth", args->metrics.max_depth, "Maximum depth / cap (m)")->capture_default_str();
+  app.footer(
+      "Examples:\n"
+      "  fusiondepth evaluate --config configs/synthetic/mono.yaml --mode mono --json runs/mono.json\n"
+      "  fusiondepth evaluate --config configs/synthetic/fusion.yaml --mode fused --json runs/fused.json\n"
+      "  fusiondepth evaluate --pred-dir runs/infer_09 --gt-dir data/synthetic/sequences/09/depth_2 --median-scaling\n"
+      "Prints the paper's table (Abs Rel, Sq Rel, RMSE, RMSE log, d<1.25^k), one row per pixel group where the\n"
+      "data has labels; --mode mono/mvs/fused also write frames.csv, previews and sparsification plots in --out-dir.");
+  app.add_option("--pred-dir", args->pred_dir, "Predicted depth: NNNNNN.png (16-bit) or NNNNNN.npy")
+      ->group("Evaluating depth maps (--pred-dir or --constant-baseline)");
+  app.add_option("--gt-dir", args->gt_dir, "Ground-truth depth: NNNNNN.png (16-bit, depth*256)")
+      ->group("Evaluating depth maps (--pred-dir or --constant-baseline)");
+  app.add_flag("--median-scaling", args->metrics.median_scaling, "Per-image median scaling")
+      ->group("Metrics");
+  app.add_option("--min-depth", args->metrics.min_depth, "Minimum valid depth (m)")->capture_default_str()
+      ->group("Metrics");
+  app.add_option("--max-depth", args->metrics.max_depth, "Maximum depth / cap (m)")->capture_default_str()
+      ->group("Metrics");
   app.add_flag("--constant-baseline", args->constant_baseline,
-               "Evaluate the per-image constant-depth baseline (median GT depth) instead of --pred-dir");
-  app.add_option("--label", args->label, "Row label of the printed table");
-  app.add_option("--json", args->json, "Write the metrics as JSON");
-  app.add_option("--csv", args->csv, "Write per-frame metrics as CSV");
-  app.add_option("--config", args->config, "Config of a trained model (with --mode)");
-  app.add_option("--mode", args->mode, "mono | mvs | fused");
-  app.add_option("--checkpoint", args->checkpoint, "Checkpoint (default: train.out_dir/last.pt)");
-  app.add_option("--out-dir", args->out_dir, "Per-frame CSV and previews (default: train.out_dir/eval_MODE)");
-  app.add_option("--set", args->overrides, "Override a config key: key.path=value (repeatable)");
+               "Evaluate the per-image constant-depth baseline (median GT depth) instead of --pred-dir")
+      ->group("Evaluating depth maps (--pred-dir or --constant-baseline)");
+  app.add_option("--label", args->label, "Row label of the printed table")->group("Output");
+  app.add_option("--json", args->json, "Write the metrics as JSON")->group("Output");
+  app.add_option("--csv", args->csv, "Write per-frame metrics as CSV")
+      ->group("Evaluating depth maps (--pred-dir or --constant-baseline)");
+  app.add_option("--config", args->config, "Config of a trained model (with --mode)")
+      ->group("Evaluating a trained model (--config, --mode)");
+  app.add_option("--mode", args->mode, "mono | mvs | fused")
+      ->group("Evaluating a trained model (--config, --mode)");
+  app.add_option("--checkpoint", args->checkpoint, "Checkpoint (default: train.out_dir/last.pt)")
+      ->group("Evaluating a trained model (--config, --mode)");
+  app.add_option("--out-dir", args->out_dir, "Per-frame CSV and previews (default: train.out_dir/eval_MODE)")
+      ->group("Evaluating a trained model (--config, --mode)");
+  app.add_option("--set", args->overrides, "Override a config key: key.path=value (repeatable)")
+      ->group("Evaluating a trained model (--config, --mode)");
   app.add_flag("--overwrite", args->overwrite,
-               "Write over what an earlier evaluation left: the --json and --csv files and the --out-dir folder");
+               "Write over what an earlier evaluation left: the --json and --csv files and the --out-dir folder")
+      ->group("Output");
   CLI::App* cli = &app;
   return [=] {
     // Nothing an earlier evaluation wrote is replaced without --overwrite.

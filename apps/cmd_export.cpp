@@ -18,16 +18,24 @@ Runner add_export(CLI::App& app) {
     int height = 0, width = 0;
   };
   auto a = std::make_shared<Args>();
+  app.footer(
+      "Example:\n"
+      "  fusiondepth export --checkpoint runs/demo/fusion/last.pt --out depth_net.pt\n"
+      "In Python: net = torch.jit.load('depth_net.pt'); depth, inv_depth_std = net(image)  # image [B,3,H,W] in [0,1]");
   app.add_option("--checkpoint", a->checkpoint, "A train_mono or train_fusion checkpoint (its \"depth\" module)")
-      ->required();
-  app.add_option("--out", a->out, "TorchScript file to write (e.g. depth_net.pt)")->required();
+      ->required()->group("Model");
+  app.add_option("--out", a->out, "TorchScript file to write (e.g. depth_net.pt)")->required()
+      ->group("Output");
   app.add_option("--config", a->config,
-                 "Config the model was trained with (default: config.yaml beside the checkpoint)");
-  app.add_option("--height", a->height, "Height of the example input traced (default: data.height)");
-  app.add_option("--width", a->width, "Width of the example input traced (default: data.width)");
-  app.add_option("--set", a->overrides, "Override a config key: key.path=value (repeatable)");
+                 "Config the model was trained with (default: config.yaml beside the checkpoint)")
+      ->group("Model");
+  app.add_option("--height", a->height, "Height of the example input traced (default: data.height)")
+      ->group("Trace");
+  app.add_option("--width", a->width, "Width of the example input traced (default: data.width)")
+      ->group("Trace");
+  app.add_option("--set", a->overrides, "Override a config key: key.path=value (repeatable)")->group("Model");
   auto overwrite = std::make_shared<bool>(false);
-  app.add_flag("--overwrite", *overwrite, "Replace an existing --out file");
+  app.add_flag("--overwrite", *overwrite, "Replace an existing --out file")->group("Output");
   return [=] {
     namespace fs = std::filesystem;
     FD_CHECK_FILE(fs::is_regular_file(a->checkpoint), "checkpoint not found: ", a->checkpoint);

@@ -20,30 +20,46 @@ Runner add_infer(CLI::App& app) {
     double voxel = 0.05, fps = 10.0;
   };
   auto a = std::make_shared<Args>();
-  app.add_option("--config", a->config, "YAML config the model was trained with")->required();
+  app.footer(
+      "Examples:\n"
+      "  fusiondepth infer --config runs/demo/fusion/config.yaml --input data/synthetic/sequences/09 --out runs/infer_09\n"
+      "  fusiondepth infer --config runs/demo/fusion/config.yaml --mode fused --input data/synthetic/sequences/09 \\\n"
+      "      --out runs/infer_09_fused --ply --preview-video runs/infer_09_fused/previews.avi\n"
+      "  fusiondepth infer --config runs/demo/mono/config.yaml --input my_drive.mp4 --out runs/my_drive\n"
+      "Writes NAME.png (16-bit depth*256) or NAME.npy, NAME_std.png (depth std), NAME_preview.png (labelled,\n"
+      "with colour bars in metres) and frames.csv per input frame.");
+  app.add_option("--config", a->config, "YAML config the model was trained with")->required()->group("Model");
   app.add_option("--input", a->input,
                  "A folder of images, a sequence folder ROOT/sequences/SS (image_2/, calib.txt, poses in "
-                 "ROOT/poses/SS.txt), or a video file (.avi .mp4 .mkv .mov ...)")->required();
-  app.add_option("--out", a->out, "Output folder")->required();
-  app.add_option("--mode", a->mode, "mono | fused (needs intrinsics and poses)")->capture_default_str();
+                 "ROOT/poses/SS.txt), or a video file (.avi .mp4 .mkv .mov ...)")->required()->group("Input");
+  app.add_option("--out", a->out, "Output folder")->required()->group("Output");
+  app.add_option("--mode", a->mode, "mono | fused (needs intrinsics and poses)")->capture_default_str()
+      ->group("Model");
   app.add_option("--checkpoint", a->checkpoint,
-                 "DepthNet checkpoint (default: train.out_dir/last.pt; fused: the MVSNet is fusion.mvs_checkpoint)");
-  app.add_option("--calib", a->calib, "KITTI calib.txt for a folder or a video (P2 = the camera's K)");
+                 "DepthNet checkpoint (default: train.out_dir/last.pt; fused: the MVSNet is fusion.mvs_checkpoint)")
+      ->group("Model");
+  app.add_option("--calib", a->calib, "KITTI calib.txt for a folder or a video (P2 = the camera's K)")
+      ->group("Input");
   app.add_option("--poses", a->poses,
-                 "KITTI poses file, one 3x4 world_from_cam0 line per frame (converted to camera 2 with --calib)");
+                 "KITTI poses file, one 3x4 world_from_cam0 line per frame (converted to camera 2 with --calib)")
+      ->group("Input");
   app.add_option("--format", a->format, "Depth output: png (16-bit, depth*256) | npy (float32 metres)")
-      ->capture_default_str();
-  app.add_flag("--no-previews", a->no_previews, "Do not write NAME_preview.png (input | depth | uncertainty)");
-  app.add_option("--preview-video", a->video, "Also write the previews as a Motion-JPEG AVI to this file");
-  app.add_option("--fps", a->fps, "Frame rate of the preview video")->capture_default_str();
-  app.add_flag("--ply", a->ply, "fused: write OUT/fused_points.ply, the refined points of the input (world frame)");
+      ->capture_default_str()->group("Output");
+  app.add_flag("--no-previews", a->no_previews, "Do not write NAME_preview.png (input | depth | uncertainty)")
+      ->group("Output");
+  app.add_option("--preview-video", a->video, "Also write the previews as a Motion-JPEG AVI to this file")
+      ->group("Output");
+  app.add_option("--fps", a->fps, "Frame rate of the preview video")->capture_default_str()->group("Output");
+  app.add_flag("--ply", a->ply, "fused: write OUT/fused_points.ply, the refined points of the input (world frame)")
+      ->group("Output");
   app.add_option("--voxel-size", a->voxel, "fused --ply: voxel edge in metres (one averaged point per voxel)")
-      ->capture_default_str();
+      ->capture_default_str()->group("Output");
   app.add_option("--ply-stride", a->ply_stride, "fused --ply: every n-th frame into the point cloud")
-      ->capture_default_str();
-  app.add_option("--set", a->overrides, "Override a config key: key.path=value (repeatable)");
+      ->capture_default_str()->group("Output");
+  app.add_option("--set", a->overrides, "Override a config key: key.path=value (repeatable)")->group("Model");
   auto overwrite = std::make_shared<bool>(false);
-  app.add_flag("--overwrite", *overwrite, "Write into an --out folder that already holds files");
+  app.add_flag("--overwrite", *overwrite, "Write into an --out folder that already holds files")
+      ->group("Output");
   return [=] {
     namespace fs = std::filesystem;
     const auto config = config::load_config(a->config, a->overrides);

@@ -17,30 +17,40 @@ Runner add_make_synthetic(CLI::App& app) {
   auto out = std::make_shared<std::string>();
   auto options = std::make_shared<data::SyntheticOptions>();
   auto no_velodyne = std::make_shared<bool>(false);
-  app.add_option("--out", *out, "Output dataset root")->required();
-  app.add_option("--preset", options->preset, "Scene preset: driving | indoor")->capture_default_str();
+  app.footer(
+      "Examples:\n"
+      "  fusiondepth make_synthetic --out data/synthetic --sequences 00,01,02,05,09 --frames 200\n"
+      "  fusiondepth make_synthetic --out data/indoor_dtu --preset indoor --format dtu --sequences 01,02 --frames 30 \\\n"
+      "      --height 128 --width 160");
+  app.add_option("--out", *out, "Output dataset root")->required()->group("Output");
+  app.add_option("--preset", options->preset, "Scene preset: driving | indoor")->capture_default_str()
+      ->group("Scene");
   app.add_option("--sequences", options->sequences, "Sequence ids, e.g. 00,09")
       ->delimiter(',')
-      ->capture_default_str();
-  app.add_option("--frames", options->frames, "Frames per sequence")->capture_default_str();
-  app.add_option("--height", options->height, "Image height (pixels)")->capture_default_str();
-  app.add_option("--width", options->width, "Image width (pixels)")->capture_default_str();
-  app.add_option("--seed", options->seed, "Scene seed")->capture_default_str();
-  app.add_option("--format", options->format, "Layout: kitti | dtu")->capture_default_str();
-  app.add_option("--threads", options->threads, "Render threads (0 = all)")->capture_default_str();
-  app.add_flag("--no-velodyne", *no_velodyne, "Do not write velodyne scans");
-  app.add_flag("--stereo", options->stereo, "kitti: also render camera 3 into sequences/SS/image_3");
+      ->capture_default_str()->group("Output");
+  app.add_option("--frames", options->frames, "Frames per sequence")->capture_default_str()->group("Output");
+  app.add_option("--height", options->height, "Image height (pixels)")->capture_default_str()
+      ->group("Output");
+  app.add_option("--width", options->width, "Image width (pixels)")->capture_default_str()->group("Output");
+  app.add_option("--seed", options->seed, "Scene seed")->capture_default_str()->group("Scene");
+  app.add_option("--format", options->format, "Layout: kitti | dtu")->capture_default_str()->group("Output");
+  app.add_option("--threads", options->threads, "Render threads (0 = all)")->capture_default_str()
+      ->group("Scene");
+  app.add_flag("--no-velodyne", *no_velodyne, "Do not write velodyne scans")->group("Output");
+  app.add_flag("--stereo", options->stereo, "kitti: also render camera 3 into sequences/SS/image_3")
+      ->group("Output");
   auto overwrite = std::make_shared<bool>(false);
-  app.add_flag("--overwrite", *overwrite, "Write over sequences (scans) that already exist under --out");
+  app.add_flag("--overwrite", *overwrite, "Write over sequences (scans) that already exist under --out")
+      ->group("Output");
   app.add_option("--low-texture-grain", options->low_texture_grain,
                  "driving: amplitude of a fine albedo grain on the plain walls and trucks, in [0, 1] (0 = nearly "
-                 "uniform, as always)")
-      ->capture_default_str();
+                 "uniform)")
+      ->capture_default_str()->group("Scene");
   auto video = std::make_shared<double>(0.0);
   app.add_option("--video-fps", *video,
                  "kitti: also encode each sequence's image_2/ as sequences/SS/image_2.avi (Motion-JPEG) at this "
                  "frame rate, an input for infer on video (0 = none)")
-      ->capture_default_str();
+      ->capture_default_str()->group("Output");
   return [=] {
     options->velodyne = !*no_velodyne;
     options->Check();

@@ -11,8 +11,15 @@ namespace fd::apps {
 namespace {
 
 // `train(config, overwrite)` runs the stage; `unit` names what its throughput counts.
-Runner add_train(CLI::App& app, const char* name, const char* configs, const char* unit,
+// `example`: a shipped config for the help's examples.
+Runner add_train(CLI::App& app, const char* name, const char* configs, const char* example, const char* unit,
                  std::function<train::TrainResult(const config::Config&, bool)> train) {
+  app.footer(std::string("Examples:\n  fusiondepth ") + name + " --config " + example +
+             "\n  fusiondepth " + name + " --config " + example +
+             " --set train.out_dir=runs/x --set train.num_steps=100\n"
+             "  fusiondepth " + name + " --config runs/x/config.yaml --set train.resume=true   (continue a run)\n"
+             "Writes train.out_dir/{config.yaml, log.csv, learning_curve.png, ckpt_STEP.pt, last.pt}; every key is in\n"
+             "docs/config.md (fusiondepth config --defaults).");
   auto config_path = std::make_shared<std::string>();
   auto overrides = std::make_shared<std::vector<std::string>>();
   auto overwrite = std::make_shared<bool>(false);
@@ -34,7 +41,8 @@ Runner add_train(CLI::App& app, const char* name, const char* configs, const cha
 }  // namespace
 
 Runner add_train_mono(CLI::App& app) {
-  return add_train(app, "train_mono", "configs/*/mono.yaml", "img", [](const config::Config& c, bool overwrite) {
+  return add_train(app, "train_mono", "configs/*/mono.yaml", "configs/synthetic/mono.yaml", "img",
+                   [](const config::Config& c, bool overwrite) {
     auto o = config::mono_trainer_options(c, config::to_yaml(c));
     o.train.overwrite = overwrite;
     return train::train_mono(o);
@@ -42,7 +50,8 @@ Runner add_train_mono(CLI::App& app) {
 }
 
 Runner add_train_mvs(CLI::App& app) {
-  return add_train(app, "train_mvs", "configs/*/mvs*.yaml", "samples", [](const config::Config& c, bool overwrite) {
+  return add_train(app, "train_mvs", "configs/*/mvs*.yaml", "configs/synthetic/mvs.yaml", "samples",
+                   [](const config::Config& c, bool overwrite) {
     auto o = config::mvs_trainer_options(c, config::to_yaml(c));
     o.train.overwrite = overwrite;
     return train::train_mvs(o);
@@ -50,7 +59,8 @@ Runner add_train_mvs(CLI::App& app) {
 }
 
 Runner add_train_fusion(CLI::App& app) {
-  return add_train(app, "train_fusion", "configs/*/fusion.yaml", "img", [](const config::Config& c, bool overwrite) {
+  return add_train(app, "train_fusion", "configs/*/fusion.yaml", "configs/synthetic/fusion.yaml", "img",
+                   [](const config::Config& c, bool overwrite) {
     auto o = config::fusion_trainer_options(c, config::to_yaml(c));
     o.train.overwrite = overwrite;
     return train::train_fusion(o);

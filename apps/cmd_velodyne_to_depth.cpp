@@ -14,6 +14,11 @@ Runner add_velodyne_to_depth(CLI::App& app) {
   auto root = std::make_shared<std::string>();
   auto sequences = std::make_shared<std::vector<std::string>>();
   auto options = std::make_shared<data::VelodyneToDepthOptions>();
+  app.footer(
+      "Example:\n"
+      "  fusiondepth velodyne_to_depth --data data/kitti_odometry/dataset --sequences 09,10\n"
+      "Projects each scan into camera 2 (KITTI's calib.txt: Tr, P2) and writes ROOT/sequences/SS/OUT_DIR/NNNNNN.png\n"
+      "(16-bit, depth*256, 0 = no point), the ground truth evaluate reads.");
   app.add_option("--data", *root, "Dataset root (KITTI odometry layout)")->required();
   app.add_option("--sequences", *sequences, "Sequence ids (default: every sequence under ROOT)")
       ->delimiter(',');
