@@ -3,25 +3,40 @@
 # then configures and builds the Release build in build/. Idempotent: a second run only rebuilds
 # what changed.
 #   scripts/setup.sh [--no-build] [extra cmake -D options...]
+# With -DCMAKE_PREFIX_PATH=... or -DTorch_DIR=... (another LibTorch: pip's, conda's, a CUDA
+# download) Debian's LibTorch and its Python packages are not installed; that LibTorch's own Python
+# (python3 -c "import torch, torchvision") is what the tests' Python side then uses.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
+own_torch=0
+for arg in "$@"; do
+  case "$arg" in -DCMAKE_PREFIX_PATH*|-DTorch_DIR*) own_torch=1 ;; esac
+done
+
 PACKAGES=(
   cmake g++ ninja-build pkg-config
-  libtorch-dev          # LibTorch 1.13 (CPU)
-  libgloo-dev           # needed by the c10d Gloo headers
-  libopenblas0-openmp   # without it Debian's libtorch uses reference BLAS (~40x slower sgemm)
   libgoogle-perftools-dev  # tcmalloc_minimal
   libopencv-dev libeigen3-dev libyaml-cpp-dev libcli11-dev
   nlohmann-json3-dev    # every JSON the program writes and reads
   gnuplot-nox           # the plots: learning curves, sparsification curves
   libgtest-dev libgmock-dev libbenchmark-dev
   clang libclang-rt-14-dev   # scripts/fuzz.sh: libFuzzer, ASan, UBSan
-  python3-torch         # torchrun launches (dist test), torch.jit.load of exports (product test)
-  python3-torchvision   # the ImageNet weights' file format (KITTI dry run, weights reader test)
+  python3               # the tests' JSON checks
   unzip                 # the KITTI dry run unpacks its zips as docs/kitti.md says
   openmpi-bin           # mpirun launches (dist test)
 )
+if [ $own_torch -eq 0 ]; then
+  PACKAGES+=(
+    libtorch-dev          # LibTorch 1.13 (CPU)
+    libgloo-dev           # needed by the c10d Gloo headers
+    libopenblas0-openmp   # without it Debian's libtorch uses reference BLAS (~40x slower sgemm)
+    python3-torch         # torchrun launches (dist test), torch.jit.load of exports (product test)
+    python3-torchvision   # the ImageNet weights' file format (KITTI dry run, weights reader test)
+  )
+else
+  echo "setup: a LibTorch prefix is given: Debian's LibTorch and python3-torch are not installed"
+fi
 
 missing=()
 for p in "${PACKAGES[@]}"; do
