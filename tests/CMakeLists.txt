@@ -60,8 +60,18 @@ add_test(NAME cli.product
 add_test(NAME cli.kitti_dry_run
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/kitti_dry_run_test.sh $<TARGET_FILE:fusiondepth_cli>
                  ${CMAKE_CURRENT_BINARY_DIR}/kitti_work ${PROJECT_SOURCE_DIR})
+# The main job at tiny scale, as the README gives it: scripts/demo.sh --quick (into the build tree).
+add_test(NAME cli.demo_quick
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/demo_test.sh $<TARGET_FILE:fusiondepth_cli>
+                 ${CMAKE_CURRENT_BINARY_DIR}/demo_work ${PROJECT_SOURCE_DIR})
+# Every command of the README's and docs/'s sh blocks, run as written (or named where it runs).
+add_test(NAME cli.doc_commands
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/doc_commands_test.sh $<TARGET_FILE:fusiondepth_cli>
+                 ${CMAKE_CURRENT_BINARY_DIR}/doc_commands_work ${PROJECT_SOURCE_DIR})
+set_tests_properties(cli.doc_commands PROPERTIES TIMEOUT 600)
 # COST: start these first, they are the longest.
 set_tests_properties(cli.bad_input cli.faults cli.product cli.kitti_dry_run PROPERTIES TIMEOUT 600 COST 1000)
+set_tests_properties(cli.demo_quick PROPERTIES TIMEOUT 1500 COST 2000)
 set_tests_properties(cli.product PROPERTIES FIXTURES_SETUP product_models)
 
 # Library use: examples/fuse_three_frames finds the package from the install tree and the build
