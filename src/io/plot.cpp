@@ -100,7 +100,7 @@ void write_line_plot(const std::string& png_path, const PlotOptions& o, const st
     data += name + " << EOD\n" + block + "EOD\n";
     const std::string colour = l.grey ? "#7f7f7f" : kPalette[((l.color % 10) + 10) % 10];
     plot += std::string(plot.empty() ? "plot " : ", \\\n     ") + name + " using 1:2" +
-            (l.right_axis ? " axes x1y2" : "") + (l.points ? " with linespoints pt 7 ps 0.6" : " with lines") +
+            (l.right_axis ? " axes x1y2" : "") + (l.points ? " with linespoints pt 7 ps 0.6" : l.steps ? " with steps" : " with lines") +
             " lw " + (l.dashed || l.grey ? "1.5" : "2") + (l.dashed ? " dt 2" : "") + " lc rgb '" + colour +
             "' title " + quoted(l.title);
   }
@@ -113,7 +113,7 @@ void write_line_plot(const std::string& png_path, const PlotOptions& o, const st
   std::string script = "set terminal pngcairo size " + std::to_string(o.width) + "," + std::to_string(o.height) +
                        " noenhanced font 'DejaVu Sans,10'\nset output " + quoted(tmp_png) + "\n" + data +
                        "set title " + quoted(o.title) + "\nset xlabel " + quoted(o.xlabel) + "\nset ylabel " +
-                       quoted(o.ylabel) + "\nset grid\nset key tmargin center horizontal\n";
+                       quoted(o.ylabel) + "\nset grid\nset key below\n";
   if (std::isfinite(o.x_min) || std::isfinite(o.x_max)) {
     script += "set xrange [" + (std::isfinite(o.x_min) ? number(o.x_min) : std::string("*")) + ":" +
               (std::isfinite(o.x_max) ? number(o.x_max) : std::string("*")) + "]\n";

@@ -48,6 +48,7 @@ void write_learning_curve(const std::string& log_csv, const std::string& png_pat
   lr.grey = true;
   lr.dashed = true;
   lr.right_axis = true;
+  lr.steps = true;
   for (size_t i = 1; i < lines.size(); ++i) {
     const auto cells = split(lines[i]);
     if (cells.size() != header.size()) continue;  // a row being written when the file was read

@@ -15,6 +15,7 @@ struct PlotLine {
   int color = 0;               // index into a ten-colour palette (matplotlib's "tab10")
   bool dashed = false;
   bool points = false;         // a mark at every value (sparse series such as a validation loss)
+  bool steps = false;          // a step function: each value holds until the next x (a schedule)
   bool grey = false;           // drawn in grey whatever `color` says (a reference line)
   bool right_axis = false;     // against the right-hand axis (y2label)
 };
