@@ -30,7 +30,7 @@ Runner add_config(CLI::App& app) {
   app.add_flag("--markdown", args->markdown, "Markdown tables (key, value, doc) instead of YAML");
   return [=] {
     FD_CHECK_ARG(args->defaults != !args->config.empty(), "config needs --defaults or --config FILE");
-    FD_CHECK_ARG(args->config.empty() ? args->overrides.empty() : true,
+    FD_CHECK_ARG(args->overrides.empty() || !args->config.empty(),
                  "config --set needs --config (the defaults are printed as they are)");
     const config::Config config =
         args->defaults ? config::Config{} : config::load_config(args->config, args->overrides);

@@ -23,13 +23,6 @@ std::pair<std::string, std::string> split_assignment(const std::string& text, co
   return {text.substr(0, eq), text.substr(eq + 1)};
 }
 
-std::string row(const std::string& label, size_t width, const eval::DepthErrors& e) {
-  char buffer[160];
-  std::snprintf(buffer, sizeof(buffer), " %8.3f %8.3f %8.3f %8.3f %8.3f %8.3f %8.3f", e.abs_rel, e.sq_rel, e.rmse,
-                e.rmse_log, e.a1, e.a2, e.a3);
-  return label + std::string(width > label.size() ? width - label.size() : 0, ' ') + buffer + "\n";
-}
-
 std::string three(const io::Json& m) {
   const auto at = [&](const char* key) {
     if (!m.contains(key) || !m[key].is_number()) return std::string("nan");
@@ -94,17 +87,17 @@ Runner add_report(CLI::App& app) {
         }
       }
     }
-    std::string out;
-    char header[160];
-    std::snprintf(header, sizeof(header), " %8s %8s %8s %8s %8s %8s %8s\n", "abs_rel", "sq_rel", "rmse", "rmse_log",
-                  "d<1.25", "d<1.25^2", "d<1.25^3");
-    out += std::string(width, ' ') + header;
-    for (const auto& name : names) out += row(label_of(name), width, eval::errors_from_json(report[name], name));
+    const int w = static_cast<int>(width);
+    std::string out = eval::table_header(w) + "\n";
+    for (const auto& name : names) {
+      out += eval::table_row(eval::errors_from_json(report[name], name), label_of(name), w) + "\n";
+    }
     std::string groups;
     for (const auto& name : names) {
       if (!report[name].contains("groups")) continue;
       for (const auto& [group, errors] : report[name]["groups"].items()) {
-        groups += row("  " + label_of(name) + ": " + group, width, eval::errors_from_json(errors, name + "." + group));
+        groups += eval::table_row(eval::errors_from_json(errors, name + "." + group), "  " + label_of(name) + ": " + group,
+                                  w) + "\n";
       }
     }
     if (!groups.empty()) out += "\nper pixel group (synthetic labels):\n" + groups;

@@ -2,6 +2,7 @@
 
 #include <torch/torch.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 
@@ -88,18 +89,19 @@ DepthErrors ErrorAccumulator::mean() const {
   return m;
 }
 
-std::string table_header() {
-  char buffer[256];
-  std::snprintf(buffer, sizeof(buffer), "%-28s %8s %8s %8s %8s %8s %8s %8s", "", "abs_rel", "sq_rel",
-                "rmse", "rmse_log", "d<1.25", "d<1.25^2", "d<1.25^3");
-  return buffer;
+std::string table_header(int label_width) {
+  char buffer[128];
+  std::snprintf(buffer, sizeof(buffer), " %8s %8s %8s %8s %8s %8s %8s", "abs_rel", "sq_rel", "rmse", "rmse_log",
+                "d<1.25", "d<1.25^2", "d<1.25^3");
+  return std::string(static_cast<size_t>(std::max(label_width, 0)), ' ') + buffer;
 }
 
-std::string table_row(const DepthErrors& e, const std::string& label) {
-  char buffer[256];
-  std::snprintf(buffer, sizeof(buffer), "%-28s %8.3f %8.3f %8.3f %8.3f %8.3f %8.3f %8.3f",
-                label.c_str(), e.abs_rel, e.sq_rel, e.rmse, e.rmse_log, e.a1, e.a2, e.a3);
-  return buffer;
+std::string table_row(const DepthErrors& e, const std::string& label, int label_width) {
+  char buffer[128];
+  std::snprintf(buffer, sizeof(buffer), " %8.3f %8.3f %8.3f %8.3f %8.3f %8.3f %8.3f", e.abs_rel, e.sq_rel, e.rmse,
+                e.rmse_log, e.a1, e.a2, e.a3);
+  const size_t width = static_cast<size_t>(std::max(label_width, 0));
+  return label + std::string(label.size() < width ? width - label.size() : 0, ' ') + buffer;
 }
 
 io::Json errors_json(const DepthErrors& e, int64_t frames, bool median_scaling, const char* scaling) {

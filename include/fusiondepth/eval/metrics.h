@@ -44,8 +44,9 @@ class ErrorAccumulator {
 };
 
 // The paper's table: a header line and one row per call ("abs_rel | sq_rel | ..." style).
-std::string table_header();
-std::string table_row(const DepthErrors& errors, const std::string& label = "");
+// label_width: the label column's width (a longer label widens its row).
+std::string table_header(int label_width = 28);
+std::string table_row(const DepthErrors& errors, const std::string& label = "", int label_width = 28);
 
 // {"abs_rel":..,"sq_rel":..,"rmse":..,"rmse_log":..,"a1":..,"a2":..,"a3":..,"frames":N,
 //  "median_scaling":bool,"scaling":S}; a caller adds its own keys after these. S says how the
