@@ -46,6 +46,7 @@ set(FD_SOURCES
   src/geometry/se3.cpp
   src/geometry/projection.cpp
   src/geometry/voxel_grid.cpp
+  src/geometry/rigid.cpp
   src/io/image.cpp
   src/io/json.cpp
   src/io/plot.cpp

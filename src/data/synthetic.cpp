@@ -22,6 +22,7 @@
 
 #include "fusiondepth/core/check.h"
 #include "fusiondepth/core/progress.h"
+#include "fusiondepth/geometry/rigid.h"
 #include "fusiondepth/io/text.h"
 
 namespace fd::data {
@@ -154,18 +155,6 @@ void write_pfm(const std::string& path, const std::vector<float>& image, int hei
   write_bytes(path, bytes.data(), bytes.size());
 }
 
-Mat4d inverse_rigid(const Mat4d& m) {
-  Mat4d out{};
-  for (int i = 0; i < 3; ++i) {
-    for (int j = 0; j < 3; ++j) out[i * 4 + j] = m[j * 4 + i];
-  }
-  for (int i = 0; i < 3; ++i) {
-    out[i * 4 + 3] = -(out[i * 4] * m[3] + out[i * 4 + 1] * m[7] + out[i * 4 + 2] * m[11]);
-  }
-  out[15] = 1;
-  return out;
-}
-
 // ---- KITTI layout ----------------------------------------------------------------------------
 
 std::string kitti_calib(const SyntheticIntrinsics& K) {
@@ -227,7 +216,7 @@ std::string format_plain(double value) {
 }
 
 std::string dtu_cam_text(const SyntheticScene& scene, int view) {
-  const Mat4d cam_from_world = inverse_rigid(scene.world_from_cam2(view));
+  const Mat4d cam_from_world = geometry::inverse_rigid(scene.world_from_cam2(view));
   const SyntheticIntrinsics& K = scene.intrinsics();
   std::string text = "extrinsic\n";
   for (int i = 0; i < 4; ++i) {

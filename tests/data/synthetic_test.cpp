@@ -22,35 +22,17 @@
 #include <string>
 #include <vector>
 
+#include "fusiondepth/geometry/rigid.h"
+
 namespace fd::data {
 namespace {
 
 namespace fs = std::filesystem;
 using Label = SyntheticLabel;
+using geometry::inverse_rigid;
+using geometry::mat4_mul;
 
 // ---- helpers --------------------------------------------------------------------------------
-
-Mat4d mul(const Mat4d& a, const Mat4d& b) {
-  Mat4d c{};
-  for (int i = 0; i < 4; ++i) {
-    for (int j = 0; j < 4; ++j) {
-      for (int k = 0; k < 4; ++k) c[i * 4 + j] += a[i * 4 + k] * b[k * 4 + j];
-    }
-  }
-  return c;
-}
-
-Mat4d inverse_rigid(const Mat4d& m) {
-  Mat4d out{};
-  for (int i = 0; i < 3; ++i) {
-    for (int j = 0; j < 3; ++j) out[i * 4 + j] = m[j * 4 + i];
-  }
-  for (int i = 0; i < 3; ++i) {
-    out[i * 4 + 3] = -(out[i * 4] * m[3] + out[i * 4 + 1] * m[7] + out[i * 4 + 2] * m[11]);
-  }
-  out[15] = 1;
-  return out;
-}
 
 std::array<double, 3> apply(const Mat4d& m, double x, double y, double z) {
   return {m[0] * x + m[1] * y + m[2] * z + m[3], m[4] * x + m[5] * y + m[6] * z + m[7],
@@ -96,7 +78,8 @@ WarpErrors warp_errors(const SyntheticScene& scene, const SyntheticFrame& target
                        const SyntheticFrame& source, int target_frame, int source_frame) {
   const SyntheticIntrinsics& K = scene.intrinsics();
   const Mat4d src_from_tgt =
-      mul(inverse_rigid(scene.world_from_cam2(source_frame)), scene.world_from_cam2(target_frame));
+      mat4_mul(inverse_rigid(scene.world_from_cam2(source_frame)),
+               scene.world_from_cam2(target_frame));
   WarpErrors out;
   for (int v = 0; v < K.height; ++v) {
     for (int u = 0; u < K.width; ++u) {
@@ -358,7 +341,7 @@ TEST(SyntheticScene, VelodyneAgreesWithDenseDepth) {
   const SyntheticIntrinsics& K = scene.intrinsics();
   // KITTI's projection P2 * Tr: cam2 = cam2_from_cam0 * Tr * p.
   const Mat4d cam2_from_velo =
-      mul(inverse_rigid(synthetic_cam0_from_cam2()), synthetic_cam0_from_velodyne());
+      mat4_mul(inverse_rigid(synthetic_cam0_from_cam2()), synthetic_cam0_from_velodyne());
   int checked = 0, agree = 0;
   for (const VelodynePoint& p : points) {
     EXPECT_GE(p.reflectance, 0.f);
@@ -556,7 +539,7 @@ TEST(SyntheticScene, KittiConventions) {
   EXPECT_DOUBLE_EQ(tr[11], -0.27);
   // world_from_cam2 = world_from_cam0 * cam0_from_cam2.
   const SyntheticScene scene(driving_config(4, 32, 64, 10));
-  const Mat4d expected = mul(scene.world_from_cam0(6), c02), actual = scene.world_from_cam2(6);
+  const Mat4d expected = mat4_mul(scene.world_from_cam0(6), c02), actual = scene.world_from_cam2(6);
   for (int k = 0; k < 16; ++k) EXPECT_NEAR(actual[k], expected[k], 1e-12);
   // The road is the plane y = 1.65 below every camera: a bottom-row pixel's point lies on it.
   const SyntheticFrame f = scene.render(6);

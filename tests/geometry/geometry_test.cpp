@@ -1,10 +1,12 @@
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
+#include <algorithm>
 #include <cmath>
 
 #include "fusiondepth/geometry/camera.h"
 #include "fusiondepth/geometry/projection.h"
+#include "fusiondepth/geometry/rigid.h"
 #include "fusiondepth/geometry/se3.h"
 
 namespace fd::geometry {
@@ -100,6 +102,27 @@ TEST(SE3, InverseRelativeAndInvertedParameters) {
   auto Tt = translation_pose(torch::tensor({{1.0, 2.0, 3.0}}, torch::kFloat64));
   EXPECT_DOUBLE_EQ(Tt[0][1][3].item<double>(), 2.0);
   EXPECT_DOUBLE_EQ(Tt[0][0][0].item<double>(), 1.0);
+}
+
+TEST(Rigid, InverseRigidInvertsAndMatchesInversePose) {
+  torch::manual_seed(7);
+  const Mat4d identity = mat4_identity();
+  for (int trial = 0; trial < 8; ++trial) {
+    // A random rotation and translation, as a kFloat64 pose tensor and as a row-major Mat4d.
+    const auto aa = torch::randn({1, 3}, torch::kFloat64);
+    const auto t = 5.0 * torch::randn({1, 3}, torch::kFloat64);
+    const auto pose = pose_from_axis_angle(aa, t)[0].contiguous();
+    Mat4d m;
+    std::copy(pose.data_ptr<double>(), pose.data_ptr<double>() + 16, m.begin());
+    const Mat4d inv = inverse_rigid(m);
+    const Mat4d product = mat4_mul(inv, m);
+    const auto expected = inverse_pose(pose).contiguous();
+    const double* e = expected.data_ptr<double>();
+    for (int k = 0; k < 16; ++k) {
+      EXPECT_NEAR(product[k], identity[k], 1e-12) << "trial " << trial << ", entry " << k;
+      EXPECT_NEAR(inv[k], e[k], 1e-12) << "trial " << trial << ", entry " << k;
+    }
+  }
 }
 
 TEST(Projection, NormalisationMatchesGridSampleConvention) {

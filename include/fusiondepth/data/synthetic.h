@@ -25,11 +25,12 @@
 //    thread count (own PRNG and hash noise; no std distributions).
 #pragma once
 
-#include <array>
 #include <cstdint>
 #include <memory>
 #include <string>
 #include <vector>
+
+#include "fusiondepth/geometry/rigid.h"
 
 namespace fd::data {
 
@@ -50,7 +51,7 @@ enum class SyntheticLabel : uint8_t {
 inline constexpr int kNumSyntheticLabels = 11;
 
 // Row-major 4x4 rigid transform `a_from_b` (maps points in frame b to frame a).
-using Mat4d = std::array<double, 16>;
+using Mat4d = geometry::Mat4d;
 
 // Pinhole intrinsics in pixels at (width, height), pixel-centre convention (see above).
 struct SyntheticIntrinsics {
