@@ -68,6 +68,10 @@ set(FD_SOURCES
   src/data/dtu.cpp
   src/data/synthetic.cpp
   src/data/synthetic_scene.cpp
+  src/data/scene/noise.cpp
+  src/data/scene/materials.cpp
+  src/data/scene/ray_caster.cpp
+  src/data/scene/presets.cpp
   src/nets/layers.cpp
   src/nets/resnet.cpp
   src/nets/depth_net.cpp

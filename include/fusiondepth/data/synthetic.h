@@ -139,7 +139,7 @@ class SyntheticScene {
   // 360 deg, returns up to kSyntheticVelodyneMaxRange. Points in the velodyne frame.
   std::vector<VelodynePoint> velodyne(int frame) const;
 
-  struct Model;  // scene internals (src/data/synthetic_scene.cpp)
+  struct Model;  // scene internals (src/data/scene/model.h)
 
  private:
   std::unique_ptr<const Model> model_;
