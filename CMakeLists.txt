@@ -99,6 +99,8 @@ set(FD_SOURCES
   src/eval/groups.cpp
   src/eval/evaluate.cpp
   src/eval/sparsification.cpp
+  src/eval/depth_stream.cpp
+  src/eval/fuser.cpp
   src/eval/fusion_eval.cpp
   src/eval/stream_infer.cpp
 )

@@ -1,4 +1,5 @@
 #include "fusiondepth/eval/fusion_eval.h"
+#include "fusiondepth/eval/fuser.h"
 #include "fusiondepth/eval/stream_infer.h"
 #include "fusiondepth/geometry/voxel_grid.h"
 
@@ -24,7 +25,6 @@
 #include "fusiondepth/train/checkpoint.h"
 #include "fusiondepth/train/loop.h"
 #include "fusiondepth/train/mono_trainer.h"
-#include "fuser.h"
 
 namespace fd::eval {
 
@@ -64,8 +64,8 @@ torch::Tensor to_gt_size(const torch::Tensor& depth, const torch::Tensor& gt) { 
 }  // namespace
 
 FusedEvalResult evaluate_fused(const FusedEvalOptions& o) {
-  detail::check_options(o);
-  detail::Fuser fuser(o);
+  check_fused_options(o);
+  Fuser fuser(o);
   data::KittiReadOptions read;
   read.load_depth = true;
   read.require_poses = true;
@@ -102,7 +102,7 @@ FusedEvalResult evaluate_fused(const FusedEvalOptions& o) {
   for (size_t i = 0; i < dataset.size(); ++i) {
     progress.step();
     if (i % static_cast<size_t>(o.eval.frame_stride) != 0) continue;
-    const auto batch = data::collate({dataset.get(i)}).to(fuser.device);
+    const auto batch = data::collate({dataset.get(i)}).to(fuser.device());
     const auto gt = batch.depth[0][0].cpu();
     if (!((gt > metric.min_depth) & (gt < metric.max_depth)).any().item<bool>()) {
       ++result.fused.skipped_no_gt;
@@ -239,9 +239,9 @@ FusedEvalResult evaluate_fused(const FusedEvalOptions& o) {
   result.gated_per_frame = gated / n;
   result.refined_fraction = refined / n;
   result.mean_scale = aligned_frames > 0 ? scale / static_cast<double>(aligned_frames) : 1.0;
-  result.seconds_mono = fuser.seconds_mono / n;
-  result.seconds_mvs = fuser.seconds_mvs / n;
-  result.seconds_fusion = fuser.seconds_fusion / n;
+  result.seconds_mono = fuser.seconds_mono() / n;
+  result.seconds_mvs = fuser.seconds_mvs() / n;
+  result.seconds_fusion = fuser.seconds_fusion() / n;
   if (!o.out_dir.empty()) {
     write_frame_csv((fs::path(o.out_dir) / "frames.csv").string(), result.fused.frames);
     write_frame_csv((fs::path(o.out_dir) / "frames_mono.csv").string(), mono_frames);

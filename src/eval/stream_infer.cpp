@@ -1,17 +1,16 @@
 #include "fusiondepth/eval/stream_infer.h"
+#include "fusiondepth/eval/depth_stream.h"
+#include "fusiondepth/eval/fuser.h"
 
 #include <torch/torch.h>
 
 #include <algorithm>
-#include <deque>
 #include <filesystem>
 #include <fstream>
 #include <memory>
-#include <optional>
 #include <vector>
 
 #include "fusiondepth/core/check.h"
-#include "fusiondepth/core/progress.h"
 #include "fusiondepth/geometry/projection.h"
 #include "fusiondepth/geometry/voxel_grid.h"
 #include "fusiondepth/io/colormap.h"
@@ -22,7 +21,6 @@
 #include "fusiondepth/io/point_render.h"
 #include "fusiondepth/io/text.h"
 #include "fusiondepth/io/video.h"
-#include "fuser.h"
 
 namespace fd::eval {
 
@@ -40,7 +38,7 @@ void StreamInferOptions::Check() const {
   model.depth.Check();
   model.eval.Check();
   if (mode == "fused") {
-    detail::check_options(model);
+    check_fused_options(model);
   } else {
     FD_CHECK_ARG(!model.depth_checkpoint.empty(), "infer needs a DepthNet checkpoint");
   }
@@ -65,15 +63,6 @@ void check_stream_source(const data::FrameSource& source, const StreamInferOptio
 
 namespace {
 
-// One frame's result at the network resolution.
-struct Output {
-  torch::Tensor depth;    // [H,W] metres
-  torch::Tensor inv_std;  // [H,W] inverse-depth std (1/m), or undefined
-  torch::Tensor refined;  // [H,W] bool (fused), or undefined
-  double scale = 1.0;
-  bool fused = false;
-};
-
 torch::Tensor resize_bilinear(const torch::Tensor& map, int height, int width) {  // [H,W] -> [h,w]
   if (map.size(0) == height && map.size(1) == width) return map;
   return F::interpolate(map.unsqueeze(0).unsqueeze(0), F::InterpolateFuncOptions()
@@ -95,8 +84,8 @@ class Writer {
   }
 
   // Writes the frame's files and its frames.csv row; the writing time is added to `seconds`.
-  void write(const data::Frame& f, const Output& out, const torch::Tensor& K, double seconds) {
-    const auto t0 = detail::FuserClock::now();
+  void write(const data::Frame& f, const FrameDepth& out, const torch::Tensor& K) {
+    const auto t0 = FuserClock::now();
     const auto stem = (dir_ / f.name).string();
     const auto depth = io::resize_depth(out.depth, f.native.height, f.native.width);
     torch::Tensor std_m;  // depth std in metres, first order: sigma_z / z^2 = sigma_z * d^2
@@ -131,7 +120,7 @@ class Writer {
       refined_fraction = out.refined.to(torch::kFloat64).mean().item<double>();
       if (cloud_ != nullptr && (fused_written_++ % o_.ply_stride) == 0 && f.pose.defined()) add_points(f, out, K);
     }
-    seconds += detail::seconds_since(t0);
+    const double seconds = out.seconds + seconds_since(t0);
     csv_ << f.index << "," << f.name << "," << (out.fused ? 1 : 0) << "," << refined_fraction << "," << out.scale
          << "," << seconds << "\n";
     csv_.flush();
@@ -149,7 +138,7 @@ class Writer {
 
  private:
   // Refined pixels only (the ones the consistency check confirmed), in the world frame.
-  void add_points(const data::Frame& f, const Output& out, const torch::Tensor& K) {
+  void add_points(const data::Frame& f, const FrameDepth& out, const torch::Tensor& K) {
     const auto depth = out.depth.unsqueeze(0).unsqueeze(0);
     const auto cam = geometry::backproject(depth, torch::inverse(K).unsqueeze(0))[0];  // [3,N]
     const auto world_from_cam = f.pose.to(torch::kFloat32);
@@ -181,152 +170,17 @@ StreamInferResult infer_stream(data::FrameSource& source, const std::string& out
     own_cloud = std::make_unique<geometry::VoxelGrid>(o.voxel_size);
     cloud = own_cloud.get();
   }
-  std::unique_ptr<detail::Fuser> fuser;
-  nets::DepthNet net{nullptr};
-  torch::Device device(torch::kCPU);
-  if (fused) {
-    fuser = std::make_unique<detail::Fuser>(o.model);
-    device = fuser->device;
-  } else {
-    device = train::resolve_device(o.model.device);
-    net = train::load_depth_net(o.model.depth, o.model.depth_checkpoint, device);
-  }
+  Fuser fuser(o.model, /*with_mvs=*/fused);
   Writer writer(out_dir, o, o.ply ? cloud : nullptr);
-  const int64_t stride = o.model.eval.frame_stride;
-
-  // Window of frame offsets around a target: the view sets' (fused) or just the frame (mono).
-  std::vector<int> ids{0};
-  if (fused) {
-    for (int off : o.model.fusion.offsets()) ids.push_back(off);
-  }
-  const int lo = *std::min_element(ids.begin(), ids.end());
-  const int hi = *std::max_element(ids.begin(), ids.end());
-  const bool align = fused && o.model.align_scale();
-
-  core::ProgressOptions po;
-  po.unit = "frames";
-  const auto hint = source.size_hint();
-  core::Progress progress("infer " + o.mode, hint > 0 ? hint : 0, po);
-  StreamInferResult result;
-  result.latency_frames = hi;
-
-  std::deque<data::Frame> window;  // consecutive frames, indices window.front().index ..
-  int64_t newest = -1;
-  auto frame_at = [&](int64_t index) -> const data::Frame& { return window.at(static_cast<size_t>(index - window.front().index)); };
-
-  // Frames waiting for a scale: with alignment, the first frames (no full window) until a fused
-  // frame with inlier observations gives one. At most -lo of them; they hold their own frame.
-  struct Pending {
-    data::Frame frame;
-    Output out;
-    double seconds;
-  };
-  std::vector<Pending> pending;
-  std::optional<double> last_scale;
-
-  auto mono_output = [&](const data::Frame& f) {
-    torch::NoGradGuard no_grad;
-    Output out;
-    const auto image = f.image.unsqueeze(0).to(device);
-    nets::DepthEstimate e;
-    if (fused) {
-      std::tie(e.depth, e.inv_depth_std) = fuser->mono(image);
-    } else {
-      e = nets::depth_estimate(net->forward(image), o.model.depth);
-    }
-    out.depth = e.depth[0][0].cpu();
-    if (e.inv_depth_std.defined()) out.inv_std = e.inv_depth_std[0][0].cpu();
-    return out;
-  };
-  auto scaled = [](Output out, double scale) {
-    out.depth = out.depth * scale;
-    if (out.inv_std.defined()) out.inv_std = out.inv_std / scale;
-    out.scale = scale;
-    return out;
-  };
-  auto flush_pending = [&](double scale) {
-    for (auto& p : pending) writer.write(p.frame, scaled(p.out, scale), source.K(), p.seconds);
-    pending.clear();
-  };
-
-  // With alignment, a frame without inlier observations of its own (an edge frame, or a fused frame
-  // whose check kept nothing: its depth is then the unaligned prior) takes the scale of the nearest
-  // frame that had some: the last one, or the next one (it waits; outputs stay in order).
-  constexpr size_t kMaxPending = 64;
-  auto write_or_defer = [&](const data::Frame& f, const Output& out, double seconds) {
-    if (last_scale) {
-      writer.write(f, scaled(out, *last_scale), source.K(), seconds);
-      return;
-    }
-    pending.push_back({f, out, seconds});
-    if (pending.size() >= kMaxPending) {
-      std::fprintf(stderr, "infer: no inlier observation to align the scale in the first %zu frames; writing them "
-                   "at the DepthNet's own scale\n", pending.size());
-      last_scale = 1.0;
-      flush_pending(1.0);
-    }
-  };
-
-  auto process = [&](int64_t t) {
-    if (t % stride != 0) return;
-    const auto t0 = detail::FuserClock::now();
-    const bool full = fused && t + lo >= 0 && t + hi <= newest;
-    Output out;
-    if (full) {
-      data::Sample s;
-      s.frame_ids = ids;
-      s.K = source.K();
-      for (int id : ids) {
-        const auto& f = frame_at(t + id);
-        s.images.push_back(f.image);
-        s.poses.push_back(f.pose);
-      }
-      s.sequence = "stream";
-      s.frame = static_cast<int>(t);
-      const auto batch = data::collate({s}).to(device);
-      const auto pass = fuser->run(batch);
-      out.depth = pass.fused.depth[0][0].cpu();
-      out.inv_std = pass.fused.sigma[0][0].cpu();
-      out.refined = pass.fused.refined[0][0].cpu();
-      out.scale = pass.fused.scale[0].item<double>();
-      out.fused = true;
-      ++result.fused_frames;
-    } else {
-      out = mono_output(frame_at(t));
-    }
-    const double seconds = detail::seconds_since(t0);
-    if (!align) {
-      writer.write(frame_at(t), out, source.K(), seconds);
-    } else if (out.refined.defined() && out.refined.any().item<bool>()) {
-      last_scale = out.scale;
-      flush_pending(out.scale);
-      writer.write(frame_at(t), out, source.K(), seconds);
-    } else {
-      write_or_defer(frame_at(t), out, seconds);
-    }
-  };
-
-  int64_t next_target = 0;
-  data::Frame frame;
-  while (source.next(frame)) {
-    newest = frame.index;
-    if (newest == 0 && frame.pose.defined()) result.first_pose = frame.pose.clone();
-    window.push_back(std::move(frame));
-    frame = data::Frame();
-    while (next_target + hi <= newest) process(next_target++);
-    while (!window.empty() && window.front().index < next_target + lo) window.pop_front();
-    progress.step();
-  }
-  FD_CHECK_FILE(newest >= 0, "no frame in ", source.description());
-  while (next_target <= newest) process(next_target++);
-  if (!pending.empty()) {
-    std::fprintf(stderr, "infer: no frame had inlier observations to align the scale; %zu frame(s) written "
-                 "at the DepthNet's own scale\n", pending.size());
-    flush_pending(1.0);
-  }
-  progress.finish();
+  const auto stats = stream_depths(source, fuser, fused, [&](const data::Frame& f, const FrameDepth& d) {
+    writer.write(f, d, source.K());
+  });
   writer.finish();
+  StreamInferResult result;
   result.frames = writer.frames();
+  result.fused_frames = stats.fused_frames;
+  result.latency_frames = stats.latency_frames;
+  result.first_pose = stats.first_pose;
   result.seconds_per_frame = result.frames > 0 ? writer.seconds() / static_cast<double>(result.frames) : 0.0;
   if (own_cloud) write_point_cloud(out_dir, own_cloud->cloud(), result.first_pose);
   if (cloud != nullptr) {
