@@ -38,6 +38,7 @@ set(FD_SOURCES
   src/core/runtime.cpp
   src/core/signals.cpp
   src/config/config.cpp
+  src/api/depth_estimator.cpp
   src/data/options.cpp
   src/nets/options.cpp
   src/train/options.cpp

@@ -74,15 +74,28 @@ set_tests_properties(cli.bad_input cli.faults cli.product cli.kitti_dry_run PROP
 set_tests_properties(cli.demo_quick PROPERTIES TIMEOUT 1500 COST 2000)
 set_tests_properties(cli.product PROPERTIES FIXTURES_SETUP product_models)
 
-# Library use: examples/fuse_three_frames finds the package from the install tree and the build
-# tree, and predicts and fuses depth with the models cli.product trained (a ctest fixture).
+# Library use: the examples/ project finds the package from the install tree (all three examples)
+# and the build tree (one), and predicts and fuses depth through fd::DepthEstimator with the models
+# cli.product trained (a ctest fixture).
 set(product_work ${CMAKE_CURRENT_BINARY_DIR}/product_work)
+set(seq09 ${product_work}/data/sequences/09)
 foreach(route install build)
+  if(route STREQUAL "install")
+    set(targets "estimate_depth|fuse_three_frames|folder_to_ply")
+  else()
+    set(targets "fuse_three_frames")
+  endif()
   add_test(NAME package.example_${route}
            COMMAND ${CMAKE_COMMAND} -DROUTE=${route} -DBUILD_DIR=${PROJECT_BINARY_DIR}
-                   -DSOURCE_DIR=${PROJECT_SOURCE_DIR}/examples/fuse_three_frames -DEXE=fuse_three_frames
-                   "-DRUN_ARGS=${product_work}/mono/config.yaml|${product_work}/mono/last.pt|${product_work}/mvs/last.pt|${product_work}/data/sequences/09"
-                   "-DEXPECT=fused median .*abs_rel mono"
+                   -DSOURCE_DIR=${PROJECT_SOURCE_DIR}/examples "-DTARGETS=${targets}"
+                   "-DRUN_estimate_depth=${product_work}/mono|${seq09}/image_2/000003.png|depth_000003.png"
+                   "-DEXPECT_estimate_depth=median depth [0-9.]+ m, median relative uncertainty [0-9.]+ -> depth_000003.png"
+                   "-DRUN_fuse_three_frames=${product_work}/mono/config.yaml|${product_work}/mono/last.pt|${product_work}/mvs/last.pt|${seq09}"
+                   "-DEXPECT_fuse_three_frames=fused median .*abs_rel mono"
+                   # The poses file is camera 0's: the example takes it as the camera's (6 cm apart).
+                   # Two training steps make no consistent MVSNet: the check is opened up.
+                   "-DRUN_folder_to_ply=${product_work}/mono|${product_work}/mvs/last.pt|${seq09}/image_2|${product_work}/data/poses/09.txt|74.24|74.24|64|32|cloud.ply|fusion.consistency.max_reprojection_error=1000|fusion.consistency.max_relative_depth_error=10"
+                   "-DEXPECT_folder_to_ply=000002.png: [0-9]+ refined points.*000005.png: [0-9]+ refined points.*[1-9][0-9]* points -> cloud.ply"
                    -DWORK_DIR=${CMAKE_CURRENT_BINARY_DIR}/package_${route}
                    -DGENERATOR=${CMAKE_GENERATOR}
                    -P ${CMAKE_CURRENT_SOURCE_DIR}/package_test.cmake)

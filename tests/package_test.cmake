@@ -1,6 +1,6 @@
-# Builds an example project (SOURCE_DIR, executable EXE) against the installed package
-# (ROUTE=install) or the build tree (ROUTE=build) with find_package(FusionDepth), then runs it with
-# RUN_ARGS (separated by |) and checks its output contains EXPECT.
+# Builds the examples project (SOURCE_DIR) against the installed package (ROUTE=install) or the
+# build tree (ROUTE=build) with find_package(FusionDepth), then runs each of TARGETS (separated
+# by |) with RUN_<target> (arguments separated by |) and checks its output matches EXPECT_<target>.
 file(REMOVE_RECURSE ${WORK_DIR})
 file(MAKE_DIRECTORY ${WORK_DIR})
 function(run)
@@ -16,15 +16,19 @@ if(ROUTE STREQUAL "install")
 else()
   set(find_args -DFusionDepth_DIR=${BUILD_DIR})
 endif()
+string(REPLACE "|" ";" targets "${TARGETS}")
 run(${CMAKE_COMMAND} -S ${SOURCE_DIR} -B ${WORK_DIR}/build -G ${GENERATOR}
     -DCMAKE_BUILD_TYPE=Release ${find_args})
-run(${CMAKE_COMMAND} --build ${WORK_DIR}/build)
-string(REPLACE "|" ";" run_args "${RUN_ARGS}")
-execute_process(COMMAND ${WORK_DIR}/build/${EXE} ${run_args} RESULT_VARIABLE rc OUTPUT_VARIABLE out ERROR_VARIABLE err)
-message(STATUS "${out}${err}")
-if(NOT rc EQUAL 0)
-  message(FATAL_ERROR "${EXE} failed (${rc})")
-endif()
-if(NOT out MATCHES "${EXPECT}")
-  message(FATAL_ERROR "${EXE}: output lacks '${EXPECT}'")
-endif()
+run(${CMAKE_COMMAND} --build ${WORK_DIR}/build --target ${targets})
+foreach(exe IN LISTS targets)
+  string(REPLACE "|" ";" run_args "${RUN_${exe}}")
+  execute_process(COMMAND ${WORK_DIR}/build/${exe} ${run_args} RESULT_VARIABLE rc OUTPUT_VARIABLE out
+                  ERROR_VARIABLE err WORKING_DIRECTORY ${WORK_DIR})
+  message(STATUS "${out}${err}")
+  if(NOT rc EQUAL 0)
+    message(FATAL_ERROR "${exe} failed (${rc})")
+  endif()
+  if(NOT out MATCHES "${EXPECT_${exe}}")
+    message(FATAL_ERROR "${exe}: output lacks '${EXPECT_${exe}}'")
+  endif()
+endforeach()

@@ -4,7 +4,7 @@
 # Python's torch.jit.load when Debian's python3-torch is installed), and `infer` on an image
 # folder, a KITTI sequence and the video in mono and fused mode, with previews, a preview video and
 # the voxel-downsampled point cloud. The video's depth must match the sequence's. Its models are
-# the fixture of the package.example_* tests (examples/fuse_three_frames).
+# the fixture of the package.example_* tests (the examples/ programs).
 #   product_test.sh FUSIONDEPTH_BINARY WORK_DIR SOURCE_DIR
 set -u
 bin="$1"

@@ -10,6 +10,8 @@
 #include <unistd.h>
 #include <vector>
 
+#include "fusiondepth/api/depth_estimator.h"
+#include "fusiondepth/config/config.h"
 #include "fusiondepth/data/frame_source.h"
 #include "fusiondepth/data/kitti_odometry.h"
 #include "fusiondepth/data/synthetic.h"
@@ -17,6 +19,7 @@
 #include "fusiondepth/geometry/camera.h"
 #include "fusiondepth/geometry/voxel_grid.h"
 #include "fusiondepth/io/image.h"
+#include "fusiondepth/io/npy.h"
 #include "fusiondepth/io/ply.h"
 #include "fusiondepth/io/preview.h"
 #include "fusiondepth/io/point_render.h"
@@ -417,6 +420,85 @@ TEST_F(StreamFixture, FusedModeNeedsPosesAndMonoModeRunsWithoutThem) {
   auto ply = options("mono");
   ply.ply = true;
   EXPECT_TRUE(contains(error_of([&] { ply.Check(); }), "--ply needs --mode fused"));
+}
+
+// fd::DepthEstimator over a run folder gives what `infer` writes: the DepthNet's depth through
+// estimate(), the fused depth of a frame through fuse() and through stream().
+TEST_F(StreamFixture, DepthEstimatorGivesInfersDepthsAndNamesBadWindows) {
+  const auto o = options("fused");
+  config::Config c;
+  c.data = o.model.data;
+  c.model.depth = o.model.depth;
+  c.model.mvs = o.model.mvs;
+  c.model.pose.source = "gt";
+  c.fusion = o.model.fusion;
+  c.fusion.mvs_checkpoint = "mvs.pt";  // relative: found beside the run folder, where training ran
+  c.train.device = "cpu";
+  const auto run = *dir + "/estimator_run";
+  fs::create_directories(run);
+  config::save_config(run + "/config.yaml", c);
+  fs::copy_file(*dir + "/depth.pt", run + "/last.pt", fs::copy_options::overwrite_existing);
+  auto estimator = DepthEstimator::from_run(run);
+  EXPECT_EQ(estimator.height(), 64);
+  EXPECT_EQ(estimator.width(), 128);
+  ASSERT_TRUE(estimator.can_fuse());
+  EXPECT_EQ(estimator.window_offsets(), (std::vector<int>{-2, -1, 1, 2}));
+
+  // The reference: infer's NPY outputs (native size = network size here).
+  auto npy = o;
+  npy.format = "npy";
+  npy.previews = false;
+  auto seq = data::open_frame_source(source(*dir + "/data/sequences/09"));
+  infer_stream(*seq, *dir + "/out_estimator_ref", npy);
+  auto mono = options("mono");
+  mono.format = "npy";
+  mono.previews = false;
+  seq = data::open_frame_source(source(*dir + "/data/sequences/09"));
+  infer_stream(*seq, *dir + "/out_estimator_mono", mono);
+
+  auto source_of = estimator.open(*dir + "/data/sequences/09");
+  std::vector<data::Frame> frames(7);
+  for (auto& f : frames) ASSERT_TRUE(source_of->next(f));
+  const auto m = estimator.estimate(frames[3].image);
+  EXPECT_FALSE(m.fused);
+  EXPECT_TRUE(torch::allclose(m.depth, io::read_npy(*dir + "/out_estimator_mono/000003.npy"), 1e-5, 1e-6));
+  ASSERT_TRUE(m.inv_depth_std.defined());
+  EXPECT_TRUE(torch::allclose(m.depth_std(), m.inv_depth_std * m.depth * m.depth));
+  // Any image size: resized to the network's first.
+  EXPECT_EQ(estimator.estimate(torch::rand({3, 50, 70})).depth.sizes(), (std::vector<int64_t>{64, 128}));
+
+  Window window;
+  window.K = source_of->K().slice(0, 0, 3).slice(1, 0, 3);  // [3,3] is taken as well as [4,4]
+  for (int off : {0, -2, -1, 1, 2}) window.add(off, frames[3 + off].image, frames[3 + off].pose);
+  const auto fused = estimator.fuse(window);
+  EXPECT_TRUE(fused.fused);
+  EXPECT_TRUE(torch::allclose(fused.depth, io::read_npy(*dir + "/out_estimator_ref/000003.npy"), 1e-5, 1e-6));
+  EXPECT_GT(fused.refined.sum().item<int64_t>(), 0);
+
+  int64_t n = 0, n_fused = 0;
+  auto again = estimator.open(*dir + "/data/sequences/09");
+  EXPECT_EQ(estimator.stream(*again, [&](const data::Frame& f, const DepthResult& r) {
+    ++n;
+    n_fused += r.fused ? 1 : 0;
+    if (f.index == 3) EXPECT_TRUE(torch::allclose(r.depth, fused.depth, 1e-6, 1e-7));
+  }), 7);
+  EXPECT_EQ(n, 7);
+  EXPECT_EQ(n_fused, 3);
+
+  auto missing = window;
+  missing.images.erase(-2);
+  EXPECT_TRUE(contains(error_of([&] { estimator.fuse(missing); }), "no frame at offset -2")) << error_of([&] { estimator.fuse(missing); });
+  auto small = window;
+  small.images[1] = torch::rand({3, 32, 64});
+  EXPECT_TRUE(contains(error_of([&] { estimator.fuse(small); }), "must be [3,64,128]"));
+  EXPECT_TRUE(contains(error_of([&] { estimator.estimate(torch::rand({64, 128})); }), "must be [3,H,W]"));
+  EXPECT_TRUE(contains(error_of([&] { DepthEstimator::from_run(*dir + "/data"); }), "not a run folder"));
+  // Without an MVSNet: estimate works, fuse says what is missing.
+  c.fusion.mvs_checkpoint = "";
+  config::save_config(run + "/config.yaml", c);
+  auto mono_only = DepthEstimator::from_run(run);
+  EXPECT_FALSE(mono_only.can_fuse());
+  EXPECT_TRUE(contains(error_of([&] { mono_only.fuse(window); }), "needs an MVSNet"));
 }
 
 }  // namespace
