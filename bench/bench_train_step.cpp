@@ -4,7 +4,7 @@
 // ratio.
 //   bench_train_step [--device cpu|cuda|cuda:N --height H --width W --batch B --steps N --warmup K --threads T
 //                    --profile 1|N --bf16 1 --channels-last 1 --mkldnn 0 --zero-grad 1 --torch-adam 1
-//                    --uncertainty 1 --ab 1|2|3]
+//                    --uncertainty 1 --ab 1|2|3 --photometric fused|composite]
 // --device cuda (the GPU figure: --height 192 --width 640 --batch 12) runs the step on the
 // GPU, waits for its kernels before reading the clock, bf16 autocast there is CUDA's, and the
 // peak is that GPU's float32 matrix product, with TF32 as cuDNN's convolutions use it (bf16:
@@ -127,6 +127,7 @@ int run(int argc, char** argv) {
   int height = 96, width = 320, batch = 4, steps = 8, warmup = 2, threads = 0, profile = 0, bf16 = 0, channels_last = 0, mkldnn = 1, zero_grad = 0,
       torch_adam = 0, uncertainty = 0, aten_layers = 0, ab = 0;
   std::string device_spec = "cpu";
+  fd::losses::MonoLossOptions loss_options;
   for (int i = 1; i + 1 < argc; i += 2) {
     const std::string k = argv[i];
     const int v = std::atoi(argv[i + 1]);
@@ -146,7 +147,9 @@ int run(int argc, char** argv) {
     else if (k == "--uncertainty") uncertainty = v;
     else if (k == "--aten-layers") aten_layers = v;
     else if (k == "--ab") ab = v;
+    else if (k == "--photometric") loss_options.photometric_kernel = argv[i + 1];
   }
+  loss_options.Check();
   FD_CHECK_ARG(ab >= 0 && ab <= 3,
                "--ab must be 0 (off), 1 (Adam), 2 (uncertainty heads) or 3 (pooling, padding, heads), got ", ab);
   const int n_threads = fd::core::set_num_threads(threads);
@@ -214,7 +217,7 @@ int run(int argc, char** argv) {
     }
     in.K = K;
     in.inv_K = inv_K;
-    auto loss = fd::losses::mono_loss(in, {}).total;
+    auto loss = fd::losses::mono_loss(in, loss_options).total;
     if (bf16) at::autocast::clear_cache();
     loss.backward();
     if (use_torch_adam) {

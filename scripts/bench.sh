@@ -52,7 +52,7 @@ for cfg in "96 320 4" "192 640 2"; do
   args=(--height "$1" --width "$2" --batch "$3" --steps $steps)
   py=$(LD_PRELOAD="$tcmalloc" /usr/bin/python3 bench/monodepth2_step.py "${args[@]}" --variant monodepth2)
   lean=$(LD_PRELOAD="$tcmalloc" /usr/bin/python3 bench/monodepth2_step.py "${args[@]}" --variant lean)
-  composite=$(FUSIONDEPTH_PHOTOMETRIC=composite build/bench/bench_train_step "${args[@]}")
+  composite=$(build/bench/bench_train_step "${args[@]}" --photometric composite)
   zero=$(build/bench/bench_train_step "${args[@]}" --zero-grad 1)
   cpp=$(build/bench/bench_train_step "${args[@]}")
   bf16=$(build/bench/bench_train_step "${args[@]}" --bf16 1)

@@ -104,6 +104,9 @@ void visit(V& v, losses::MonoLossOptions& o) {
           "weight lambda of L_mono's edge-aware smoothness (scale s uses lambda / 2^s)");
   v.field("automask", o.automask,
           "auto-masking (Monodepth2) of pixels that an unwarped source explains better");
+  v.field("photometric_kernel", o.photometric_kernel,
+          "the photometric error's implementation (L_mono and the MVSNet loss): fused (one CPU kernel "
+          "where it applies, tensor ops elsewhere) or composite (tensor ops everywhere)");
 }
 
 template <typename V>
@@ -560,6 +563,7 @@ train::MvsTrainerOptions mvs_trainer_options(const Config& c, const std::string&
   o.mvs = c.model.mvs;
   o.loss = c.mvs_loss;
   o.loss.alpha = c.loss.alpha;
+  o.loss.photometric_kernel = c.loss.photometric_kernel;
   o.loss.uncertainty = c.model.mvs.uncertainty;
   o.train = c.train;
   o.config_yaml = resolved_yaml;

@@ -19,6 +19,8 @@ void MvsLossOptions::Check() const {
   for (double w : stage_weights) FD_CHECK_ARG(w >= 0, "loss.mvs_stage_weights must be >= 0, got ", w);
   FD_CHECK_ARG(alpha >= 0 && alpha <= 1, "loss.alpha must be in [0,1], got ", alpha);
   FD_CHECK_ARG(smoothness >= 0, "loss.mvs_smoothness must be >= 0, got ", smoothness);
+  FD_CHECK_ARG(photometric_kernel == "fused" || photometric_kernel == "composite",
+               "loss.photometric_kernel must be fused or composite, got '", photometric_kernel, "'");
 }
 
 torch::Tensor photometric_nll(const torch::Tensor& pho, const torch::Tensor& log_var) {
@@ -71,7 +73,7 @@ MvsLossResult mvs_loss(const nets::MvsOutput& output, const MvsLossInputs& in, c
       for (size_t s = 0; s < in.src_images.size(); ++s) {
         auto src = downsample(in.src_images[s], h, w);
         auto warp = geometry::warp_to_target(src, stage.depth, inv_K, K, in.src_from_ref[s], "border");
-        errors.push_back(photometric_error(warp.image, ref, o.alpha));
+        errors.push_back(photometric_error(warp.image, ref, o.alpha, o.photometric_kernel == "fused"));
       }
       auto pho = std::get<0>(torch::cat(errors, 1).min(1, /*keepdim=*/true));
       loss = o.uncertainty && stage.log_var.defined() ? photometric_nll(pho, stage.log_var) : pho.mean();

@@ -4,7 +4,6 @@
 
 #include <cmath>
 #include <cstdlib>
-#include <cstring>
 
 #include "fusiondepth/core/check.h"
 #include "fusiondepth/geometry/projection.h"
@@ -19,6 +18,8 @@ using torch::indexing::Slice;
 void MonoLossOptions::Check() const {
   FD_CHECK_ARG(alpha >= 0 && alpha <= 1, "loss.alpha must be in [0,1], got ", alpha);
   FD_CHECK_ARG(smoothness >= 0, "loss.smoothness must be >= 0, got ", smoothness);
+  FD_CHECK_ARG(photometric_kernel == "fused" || photometric_kernel == "composite",
+               "loss.photometric_kernel must be fused or composite, got '", photometric_kernel, "'");
   FD_CHECK_ARG(min_depth > 0 && max_depth > min_depth, "depth range must satisfy 0 < min < max, got [",
                min_depth, ", ", max_depth, "]");
 }
@@ -47,19 +48,9 @@ torch::Tensor photometric_error_composite(const torch::Tensor& pred, const torch
   return alpha * ssim + (1 - alpha) * l1;
 }
 
-namespace {
-// FUSIONDEPTH_PHOTOMETRIC=composite turns the fused CPU kernel off (for benchmarks and checks).
-bool fused_kernel_enabled() {
-  static const bool enabled = [] {
-    const char* v = std::getenv("FUSIONDEPTH_PHOTOMETRIC");
-    return v == nullptr || std::strcmp(v, "composite") != 0;
-  }();
-  return enabled;
-}
-}  // namespace
-
-torch::Tensor photometric_error(const torch::Tensor& pred, const torch::Tensor& target, double alpha) {
-  if (alpha != 0 && fused_kernel_enabled() && detail::photometric_cpu_supports(pred, target)) {
+torch::Tensor photometric_error(const torch::Tensor& pred, const torch::Tensor& target, double alpha,
+                               bool fused_kernel) {
+  if (alpha != 0 && fused_kernel && detail::photometric_cpu_supports(pred, target)) {
     return detail::photometric_error_cpu(pred, target, alpha);
   }
   return photometric_error_composite(pred, target, alpha);
@@ -87,12 +78,13 @@ MonoLossResult mono_loss(const MonoLossInputs& in, const MonoLossOptions& option
                "mono_loss needs at least one source frame and one pose per source");
   FD_CHECK_ARG(!in.disp.empty(), "mono_loss needs at least one disparity scale");
   const auto h = in.target.size(2), w = in.target.size(3);
+  const bool fused = options.photometric_kernel == "fused";
   MonoLossResult result;
   // Identity reprojection: independent of the scale and the network output.
   torch::Tensor identity;
   if (options.automask) {
     std::vector<torch::Tensor> ids;
-    for (const auto& s : in.sources) ids.push_back(photometric_error(s, in.target, options.alpha));
+    for (const auto& s : in.sources) ids.push_back(photometric_error(s, in.target, options.alpha, fused));
     identity = torch::cat(ids, 1);
     // The noise comes from the CPU generator (checkpointed for exact resume) on every device. To a
     // GPU it goes from page-locked memory without a wait: a blocking copy from pageable memory
@@ -120,7 +112,7 @@ MonoLossResult mono_loss(const MonoLossInputs& in, const MonoLossOptions& option
     std::vector<torch::Tensor> errors;
     for (size_t k = 0; k < in.sources.size(); ++k) {
       auto warped = geometry::warp_with_rays(in.sources[k], depth, rays[k]);
-      errors.push_back(photometric_error(warped, in.target, options.alpha));
+      errors.push_back(photometric_error(warped, in.target, options.alpha, fused));
       if (s == 0) result.warped.push_back(warped.detach());
     }
     auto reprojection = torch::cat(errors, 1);

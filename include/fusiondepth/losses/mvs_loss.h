@@ -20,6 +20,8 @@ struct MvsLossOptions {
   std::vector<double> stage_weights = {0.5, 1.0, 2.0};
   // SSIM weight of the photometric error.
   double alpha = 0.85;
+  // "fused" or "composite": the photometric error's implementation (loss.photometric_kernel).
+  std::string photometric_kernel = "fused";
   // Edge-aware smoothness weight on the mean-normalised inverse depth (0 = off).
   double smoothness = 0.0;
   // Use the uncertainty in the NLL (otherwise the plain photometric loss).

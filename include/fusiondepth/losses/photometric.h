@@ -4,6 +4,7 @@
 
 #include <torch/types.h>
 
+#include <string>
 #include <vector>
 
 namespace fd::losses {
@@ -13,12 +14,13 @@ namespace fd::losses {
 torch::Tensor ssim_loss(const torch::Tensor& x, const torch::Tensor& y);
 
 // alpha * mean_c(ssim_loss) + (1 - alpha) * mean_c(|pred - target|): [B,C,H,W] -> [B,1,H,W].
-// On CPU (float32/float64, H and W >= 2) one fused kernel computes it and its gradients (with
-// respect to pred and target) without the composition's temporaries; elsewhere, or with
-// FUSIONDEPTH_PHOTOMETRIC=composite in the environment, it is photometric_error_composite. The
-// fused kernel's backward is not itself differentiable (no double backward).
+// With fused_kernel on CPU (float32/float64, H and W >= 2) one fused kernel computes it and its
+// gradients (with respect to pred and target) without the composition's temporaries; elsewhere,
+// or with fused_kernel false (loss.photometric_kernel: composite), it is
+// photometric_error_composite. The fused kernel's backward is not itself differentiable (no
+// double backward).
 torch::Tensor photometric_error(const torch::Tensor& pred, const torch::Tensor& target,
-                                double alpha = 0.85);
+                                double alpha = 0.85, bool fused_kernel = true);
 
 // The same error composed of tensor ops (ssim_loss and the L1 term): any device and dtype.
 torch::Tensor photometric_error_composite(const torch::Tensor& pred, const torch::Tensor& target,
@@ -35,6 +37,8 @@ struct MonoLossOptions {
   double smoothness = 1e-3;
   // Auto-masking of pixels where an unwarped source explains the target better (Monodepth2).
   bool automask = true;
+  // "fused": the photometric error's fused CPU kernel where it applies; "composite": tensor ops.
+  std::string photometric_kernel = "fused";
   // Depth range of the disparity -> depth conversion (metres).
   double min_depth = 0.1;
   double max_depth = 100.0;
