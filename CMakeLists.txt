@@ -146,7 +146,8 @@ set_source_files_properties(src/train/adam.cpp PROPERTIES COMPILE_OPTIONS "-fno-
 
 # ---------------------------------------------------------------------------------------------
 # Program
-add_executable(fusiondepth_cli
+# The subcommands as objects: the program, and the test build with fault injection (tests/).
+add_library(fusiondepth_cli_objects OBJECT
   apps/fusiondepth.cpp
   apps/cmd_make_synthetic.cpp
   apps/cmd_velodyne_to_depth.cpp
@@ -157,6 +158,13 @@ add_executable(fusiondepth_cli
   apps/cmd_config.cpp
   apps/cmd_report.cpp
 )
+target_link_libraries(fusiondepth_cli_objects PRIVATE fusiondepth CLI11::CLI11)
+# -fPIC (not -fPIE) so the library's precompiled header can be reused.
+target_compile_options(fusiondepth_cli_objects PRIVATE -fPIC)
+if(FD_USE_PCH)
+  target_precompile_headers(fusiondepth_cli_objects REUSE_FROM fusiondepth)
+endif()
+add_executable(fusiondepth_cli apps/main.cpp $<TARGET_OBJECTS:fusiondepth_cli_objects>)
 set_target_properties(fusiondepth_cli PROPERTIES OUTPUT_NAME fusiondepth
                       INSTALL_RPATH "$ORIGIN/../${CMAKE_INSTALL_LIBDIR}")
 target_link_libraries(fusiondepth_cli PRIVATE fusiondepth CLI11::CLI11)

@@ -25,6 +25,9 @@ inline void refuse_to_overwrite(const std::string& command, const std::string& p
   FD_CHECK_ARG(!filled, command, ": ", path, " already holds ", what, "; choose another path or pass --overwrite to write over it");
 }
 
+// The whole program: parses argv, runs the subcommand, returns the exit code (apps/main.cpp).
+int run_cli(int argc, char** argv);
+
 Runner add_make_synthetic(CLI::App& app);
 Runner add_velodyne_to_depth(CLI::App& app);
 Runner add_evaluate(CLI::App& app);

@@ -11,7 +11,7 @@
 #include "fusiondepth/core/runtime.h"
 #include "fusiondepth/core/signals.h"
 
-int main(int argc, char** argv) {
+int fd::apps::run_cli(int argc, char** argv) {
   CLI::App app{"FusionDepth: self-supervised monocular depth refined by multi-view stereo through "
                "Bayesian fusion"};
   app.require_subcommand(1);

@@ -48,8 +48,17 @@ add_test(NAME cli.make_synthetic_evaluate
 add_test(NAME cli.bad_input
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/bad_input_test.sh $<TARGET_FILE:fusiondepth_cli>
                  ${CMAKE_CURRENT_BINARY_DIR}/bad_input_work ${PROJECT_SOURCE_DIR})
+# The program with fault injection (support/fault_injection.h), for the crash tests only.
+add_executable(fusiondepth_fault_cli support/fault_cli_main.cpp support/fault_injection.cpp
+                                     $<TARGET_OBJECTS:fusiondepth_cli_objects>)
+target_link_libraries(fusiondepth_fault_cli PRIVATE fusiondepth CLI11::CLI11)
+target_compile_options(fusiondepth_fault_cli PRIVATE -fPIC)
+if(FD_USE_PCH)
+  target_precompile_headers(fusiondepth_fault_cli REUSE_FROM fusiondepth)
+endif()
+fd_link_allocator(fusiondepth_fault_cli)
 add_test(NAME cli.faults
-         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/fault_test.sh $<TARGET_FILE:fusiondepth_cli>
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/fault_test.sh $<TARGET_FILE:fusiondepth_fault_cli>
                  ${CMAKE_CURRENT_BINARY_DIR}/fault_work ${PROJECT_SOURCE_DIR})
 # Export, streaming inference on folders, sequences and video, point clouds.
 add_test(NAME cli.product
@@ -103,7 +112,7 @@ foreach(route install build)
 endforeach()
 
 # Data-parallel training: two processes on loopback (c10d / Gloo).
-add_executable(dist_worker train/dist_worker.cpp)
+add_executable(dist_worker train/dist_worker.cpp support/fault_injection.cpp)
 target_link_libraries(dist_worker PRIVATE fusiondepth)
 target_compile_options(dist_worker PRIVATE -fPIC)
 if(FD_USE_PCH)

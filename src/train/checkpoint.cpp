@@ -4,7 +4,6 @@
 
 #include <ATen/CPUGeneratorImpl.h>
 
-#include <csignal>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
@@ -18,21 +17,11 @@ namespace fd::train {
 
 namespace {
 
-// Fault injection for the crash tests: FUSIONDEPTH_FAULT_KILL_IN_CHECKPOINT=N makes the Nth
-// checkpoint write of this process write half of its bytes to the temporary file and then die
-// with SIGKILL, as a machine losing power mid-write would.
-void maybe_die_while_writing(const std::string& path, const std::string& bytes) {
-  static int writes = 0;
-  ++writes;
-  const char* value = std::getenv("FUSIONDEPTH_FAULT_KILL_IN_CHECKPOINT");
-  if (value == nullptr || std::atoi(value) != writes) return;
-  std::ofstream out(path + ".tmp.fault", std::ios::binary);
-  out.write(bytes.data(), static_cast<std::streamsize>(bytes.size() / 2));
-  out.flush();
-  std::raise(SIGKILL);
-}
+test_hooks::CheckpointWriteHook checkpoint_write_hook = nullptr;
 
 }  // namespace
+
+void test_hooks::set_checkpoint_write_hook(CheckpointWriteHook hook) { checkpoint_write_hook = hook; }
 
 void save_checkpoint(const std::string& path, const NamedModules& modules,
                      torch::optim::Optimizer* optimizer, const TrainState& state) {
@@ -60,7 +49,7 @@ void save_checkpoint(const std::string& path, const NamedModules& modules,
   std::ostringstream buffer;
   archive.save_to(buffer);
   const std::string bytes = buffer.str();
-  maybe_die_while_writing(path, bytes);
+  if (checkpoint_write_hook != nullptr) checkpoint_write_hook(path, bytes);
   io::write_file_atomic(path, bytes);
 }
 

@@ -11,6 +11,7 @@
 #include <stdexcept>
 #include <string>
 
+#include "../support/fault_injection.h"
 #include "fusiondepth/core/check.h"
 #include "fusiondepth/core/runtime.h"
 #include "fusiondepth/core/signals.h"
@@ -147,6 +148,7 @@ int compare(char** argv) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  fd::testing_support::install_fault_injection_from_environment();
   try {
     if (argc >= 2 && std::string(argv[1]) == "train") return run_train(argc, argv);
     if (argc >= 5 && std::string(argv[1]) == "compare") return compare(argv);

@@ -29,6 +29,14 @@ using NamedModules = std::vector<std::pair<std::string, torch::nn::Module*>>;
 void save_checkpoint(const std::string& path, const NamedModules& modules,
                      torch::optim::Optimizer* optimizer, const TrainState& state);
 
+namespace test_hooks {
+// Called by save_checkpoint with the checkpoint's path and the archive's bytes just before the
+// atomic write. Tests set it to inject faults (tests/support/fault_injection.cpp: a kill in the
+// middle of the write); nullptr, the default, is none.
+using CheckpointWriteHook = void (*)(const std::string& path, const std::string& bytes);
+void set_checkpoint_write_hook(CheckpointWriteHook hook);
+}  // namespace test_hooks
+
 // Restores what save_checkpoint wrote. Missing modules or shape mismatches (a checkpoint of
 // another architecture) throw FileError naming the path. With optimizer == nullptr only the
 // weights are read (evaluation). Returns the counters.
