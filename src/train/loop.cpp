@@ -247,275 +247,359 @@ std::string format_double(double v) {
 
 }  // namespace
 
-TrainResult run_training(TrainLoop& loop) {
-  const auto& o = loop.options;
-  o.Check();
-  FD_CHECK_ARG(loop.train_data != nullptr && loop.step, loop.name, ": no training data or step function");
-  const fs::path out_dir(o.out_dir);
+namespace {
+
+// One training run, step by step: what run_training does, in the order it does it.
+class TrainingRun {
+ public:
+  explicit TrainingRun(TrainLoop& loop)
+      : loop_(loop), o_(loop.options), out_dir_(o_.out_dir), last_((out_dir_ / "last.pt").string()),
+        dist_(distributed_options(loop)), main_rank_(dist_.is_main()) {}
+
+  TrainResult run() {
+    lock_output();
+    make_loaders();
+    optimizer_ = std::make_unique<FusedAdam>(loop_.parameters, torch::optim::AdamOptions(o_.lr).betas({0.9, 0.999}));
+    start_or_resume();
+    open_log();
+    train();
+    return finish();
+  }
+
+ private:
   // Data-parallel when launched with RANK/WORLD_SIZE (torchrun, mpirun, a scheduler): every rank
   // runs this loop on its shard; rank 0 alone writes logs and checkpoints (out_dir must be on a
   // file system all ranks see, for resume).
-  DistributedOptions dist_options = distributed_options_from_environment();
-  // CUDA: NCCL where built and no two ranks share a GPU (FUSIONDEPTH_DIST_BACKEND overrides).
-  dist_options.device = loop.device;
-  Distributed dist(dist_options);
-  const bool main_rank = dist.is_main();
-  std::unique_ptr<DirLock> lock;
-  if (main_rank) {
-    io::create_directories(out_dir.string());
-    lock = std::make_unique<DirLock>(out_dir);
+  static DistributedOptions distributed_options(const TrainLoop& loop) {
+    loop.options.Check();
+    FD_CHECK_ARG(loop.train_data != nullptr && loop.step, loop.name, ": no training data or step function");
+    DistributedOptions d = distributed_options_from_environment();
+    // CUDA: NCCL where built and no two ranks share a GPU (FUSIONDEPTH_DIST_BACKEND overrides).
+    d.device = loop.device;
+    return d;
   }
 
-  data::LoaderOptions lo;
-  lo.batch_size = o.batch_size;
-  lo.seed = o.seed;
-  lo.num_workers = loop.num_workers;
-  lo.rank = dist.rank();
-  lo.world_size = dist.world_size();
-  lo.pin_memory = loop.device.is_cuda();
-  data::DataLoader loader(*loop.train_data, lo);
-  const int64_t per_epoch = loader.batches_per_epoch();
-  FD_CHECK_ARG(per_epoch > 0, loop.name, ": the training set (", loop.train_data->size(),
-               " samples) is smaller than one batch of train.batch_size=", o.batch_size,
-               dist.enabled() ? core::str_cat(" on each of ", dist.world_size(), " processes") : "");
-  const int64_t total = o.num_steps > 0 ? o.num_steps : per_epoch * o.epochs;
-  const auto decay_step = static_cast<int64_t>(std::llround(o.lr_decay_at * static_cast<double>(total)));
-  std::unique_ptr<data::DataLoader> val_loader;
-  if (o.val_every > 0) {
-    FD_CHECK_ARG(loop.val_data != nullptr, loop.name, ": train.val_every > 0 needs validation data");
-    data::LoaderOptions vo = lo;
-    vo.shuffle = false;
-    vo.num_workers = 0;
-    vo.drop_last = false;
-    vo.rank = 0;
-    vo.world_size = 1;  // validation runs on rank 0 over the whole set
-    val_loader = std::make_unique<data::DataLoader>(*loop.val_data, vo);
-    FD_CHECK_ARG(val_loader->batches_per_epoch() > 0, loop.name, ": the validation set is empty");
+  void lock_output() {
+    if (!main_rank_) return;
+    io::create_directories(out_dir_.string());
+    lock_ = std::make_unique<DirLock>(out_dir_);
   }
 
-  FusedAdam optimizer(loop.parameters, torch::optim::AdamOptions(o.lr).betas({0.9, 0.999}));
-  TrainState state;
-  if (loop.rng) state.augment_rng = loop.rng->state();
-  const std::string last = (out_dir / "last.pt").string();
-  // Rank 0 decides (the others may not have looked yet when it starts writing).
-  const bool resuming =
-      dist.all_reduce_sum(torch::tensor(main_rank && o.resume && fs::exists(last) ? 1 : 0)).item<int>() > 0;
-  // Temporary files of writes a killed run never finished (ckpt_N.pt.tmp.PID.K, last.pt.tmp).
-  if (main_rank) {
-    for (const auto& e : fs::directory_iterator(out_dir)) {
-      if (e.path().filename().string().find(".tmp") != std::string::npos && e.is_regular_file()) fs::remove(e.path());
+  // The rank's shard of the training set; validation on rank 0 over the whole set.
+  void make_loaders() {
+    data::LoaderOptions lo;
+    lo.batch_size = o_.batch_size;
+    lo.seed = o_.seed;
+    lo.num_workers = loop_.num_workers;
+    lo.rank = dist_.rank();
+    lo.world_size = dist_.world_size();
+    lo.pin_memory = loop_.device.is_cuda();
+    loader_ = std::make_unique<data::DataLoader>(*loop_.train_data, lo);
+    per_epoch_ = loader_->batches_per_epoch();
+    FD_CHECK_ARG(per_epoch_ > 0, loop_.name, ": the training set (", loop_.train_data->size(),
+                 " samples) is smaller than one batch of train.batch_size=", o_.batch_size,
+                 dist_.enabled() ? core::str_cat(" on each of ", dist_.world_size(), " processes") : "");
+    total_ = o_.num_steps > 0 ? o_.num_steps : per_epoch_ * o_.epochs;
+    decay_step_ = static_cast<int64_t>(std::llround(o_.lr_decay_at * static_cast<double>(total_)));
+    if (o_.val_every > 0) {
+      FD_CHECK_ARG(loop_.val_data != nullptr, loop_.name, ": train.val_every > 0 needs validation data");
+      data::LoaderOptions vo = lo;
+      vo.shuffle = false;
+      vo.num_workers = 0;
+      vo.drop_last = false;
+      vo.rank = 0;
+      vo.world_size = 1;
+      val_loader_ = std::make_unique<data::DataLoader>(*loop_.val_data, vo);
+      FD_CHECK_ARG(val_loader_->batches_per_epoch() > 0, loop_.name, ": the validation set is empty");
     }
   }
-  // A fresh run over the checkpoints of an earlier run (days of training, perhaps) starts only when
-  // asked to: all ranks refuse alike, before anything is written.
-  std::vector<fs::path> earlier;
-  if (!resuming && main_rank) earlier = checkpoints_in(out_dir);
-  const bool refuse =
-      dist.all_reduce_sum(torch::tensor(!earlier.empty() && !o.overwrite ? 1 : 0)).item<int>() > 0;
-  FD_CHECK_ARG(!refuse, loop.name, ": ", out_dir.string(), " holds the checkpoints of an earlier run (",
-               describe_checkpoints(earlier), o.resume
-                   ? "), but no last.pt to resume from: start afresh over them with --overwrite (deletes them)"
-                   : "): continue it with --set train.resume=true, or start afresh over it with --overwrite "
-                     "(deletes them)");
-  // A fresh run: checkpoints of an earlier run in out_dir would mix with this run's.
-  for (const auto& path : earlier) fs::remove(path);
-  // Only now: a refused run leaves the earlier run's config.yaml as it was.
-  if (main_rank && !loop.config_yaml.empty()) io::write_file_atomic((out_dir / "config.yaml").string(), loop.config_yaml);
-  // Each rank augments with its own stream (rank 0's is the single-process one).
-  if (loop.rng && dist.rank() > 0) loop.rng->set_state(rank_stream(state.augment_rng, dist.rank()));
-  if (resuming) {
-    state = load_checkpoint(last, loop.modules, &optimizer);
-    if (loop.rng) {
-      const bool per_rank = state.augment_rng_ranks.size() == static_cast<size_t>(dist.world_size());
-      loop.rng->set_state(per_rank ? state.augment_rng_ranks[static_cast<size_t>(dist.rank())]
-                                   : rank_stream(state.augment_rng, dist.rank()));
-    }
-    if (main_rank) {
-      std::fprintf(stderr, "%s: resumed from %s at step %lld\n", loop.name.c_str(), last.c_str(),
-                   static_cast<long long>(state.step));
-    }
-  }
-  // The same starting point everywhere (and the resumed one on a rank that read another file).
-  std::vector<torch::Tensor> all_state;
-  for (const auto& m : loop.modules) {
-    for (auto& p : m.second->parameters()) all_state.push_back(p);
-    for (auto& b : m.second->buffers()) all_state.push_back(b);
-  }
-  dist.broadcast(all_state);
-  std::string header = "step,epoch,loss";
-  for (const auto& m : loop.metric_names) header += "," + m;
-  header += ",lr,images_per_s,val_loss,skipped";
-  std::unique_ptr<CsvLog> log;
-  if (main_rank) log = std::make_unique<CsvLog>((out_dir / "log.csv").string(), header, resuming ? state.step : -1);
 
-  // Collective: every rank calls it; rank 0 writes.
-  bool curve_warned = false;
-  auto checkpoint = [&]() {
-    const auto path = (out_dir / ("ckpt_" + std::to_string(state.step) + ".pt")).string();
-    if (loop.rng) state.augment_rng = loop.rng->state();
-    if (dist.enabled() && loop.rng) {
-      auto slots = torch::zeros({dist.world_size()}, torch::kInt64);
-      slots[dist.rank()] = static_cast<int64_t>(loop.rng->state());
-      slots = dist.all_reduce_sum(slots);
-      state.augment_rng_ranks.clear();
-      for (int r = 0; r < dist.world_size(); ++r) state.augment_rng_ranks.push_back(static_cast<uint64_t>(slots[r].item<int64_t>()));
+  // Resume from last.pt, or start afresh (refusing over an earlier run's checkpoints unless told);
+  // then every rank holds the same weights.
+  void start_or_resume() {
+    if (loop_.rng) state_.augment_rng = loop_.rng->state();
+    // Rank 0 decides (the others may not have looked yet when it starts writing).
+    resuming_ =
+        dist_.all_reduce_sum(torch::tensor(main_rank_ && o_.resume && fs::exists(last_) ? 1 : 0)).item<int>() > 0;
+    // Temporary files of writes a killed run never finished (ckpt_N.pt.tmp.PID.K, last.pt.tmp).
+    if (main_rank_) {
+      for (const auto& e : fs::directory_iterator(out_dir_)) {
+        if (e.path().filename().string().find(".tmp") != std::string::npos && e.is_regular_file()) fs::remove(e.path());
+      }
     }
-    if (!main_rank) return;
-    save_checkpoint(path, loop.modules, &optimizer, state);
+    // A fresh run over the checkpoints of an earlier run (days of training, perhaps) starts only when
+    // asked to: all ranks refuse alike, before anything is written.
+    std::vector<fs::path> earlier;
+    if (!resuming_ && main_rank_) earlier = checkpoints_in(out_dir_);
+    const bool refuse =
+        dist_.all_reduce_sum(torch::tensor(!earlier.empty() && !o_.overwrite ? 1 : 0)).item<int>() > 0;
+    FD_CHECK_ARG(!refuse, loop_.name, ": ", out_dir_.string(), " holds the checkpoints of an earlier run (",
+                 describe_checkpoints(earlier), o_.resume
+                     ? "), but no last.pt to resume from: start afresh over them with --overwrite (deletes them)"
+                     : "): continue it with --set train.resume=true, or start afresh over it with --overwrite "
+                       "(deletes them)");
+    // A fresh run: checkpoints of an earlier run in out_dir would mix with this run's.
+    for (const auto& path : earlier) fs::remove(path);
+    // Only now: a refused run leaves the earlier run's config.yaml as it was.
+    if (main_rank_ && !loop_.config_yaml.empty()) {
+      io::write_file_atomic((out_dir_ / "config.yaml").string(), loop_.config_yaml);
+    }
+    // Each rank augments with its own stream (rank 0's is the single-process one).
+    if (loop_.rng && dist_.rank() > 0) loop_.rng->set_state(rank_stream(state_.augment_rng, dist_.rank()));
+    if (resuming_) {
+      state_ = load_checkpoint(last_, loop_.modules, optimizer_.get());
+      if (loop_.rng) {
+        const bool per_rank = state_.augment_rng_ranks.size() == static_cast<size_t>(dist_.world_size());
+        loop_.rng->set_state(per_rank ? state_.augment_rng_ranks[static_cast<size_t>(dist_.rank())]
+                                      : rank_stream(state_.augment_rng, dist_.rank()));
+      }
+      if (main_rank_) {
+        std::fprintf(stderr, "%s: resumed from %s at step %lld\n", loop_.name.c_str(), last_.c_str(),
+                     static_cast<long long>(state_.step));
+      }
+    }
+    // The same starting point everywhere (and the resumed one on a rank that read another file).
+    std::vector<torch::Tensor> all_state;
+    for (const auto& m : loop_.modules) {
+      for (auto& p : m.second->parameters()) all_state.push_back(p);
+      for (auto& b : m.second->buffers()) all_state.push_back(b);
+    }
+    dist_.broadcast(all_state);
+  }
+
+  void open_log() {
+    std::string header = "step,epoch,loss";
+    for (const auto& m : loop_.metric_names) header += "," + m;
+    header += ",lr,images_per_s,val_loss,skipped";
+    if (main_rank_) {
+      log_ = std::make_unique<CsvLog>((out_dir_ / "log.csv").string(), header, resuming_ ? state_.step : -1);
+    }
+  }
+
+  // Collective: every rank calls it; rank 0 writes ckpt_STEP.pt, last.pt and the learning curve.
+  void checkpoint() {
+    const auto path = (out_dir_ / ("ckpt_" + std::to_string(state_.step) + ".pt")).string();
+    if (loop_.rng) state_.augment_rng = loop_.rng->state();
+    if (dist_.enabled() && loop_.rng) {
+      auto slots = torch::zeros({dist_.world_size()}, torch::kInt64);
+      slots[dist_.rank()] = static_cast<int64_t>(loop_.rng->state());
+      slots = dist_.all_reduce_sum(slots);
+      state_.augment_rng_ranks.clear();
+      for (int r = 0; r < dist_.world_size(); ++r) {
+        state_.augment_rng_ranks.push_back(static_cast<uint64_t>(slots[r].item<int64_t>()));
+      }
+    }
+    if (!main_rank_) return;
+    save_checkpoint(path, loop_.modules, optimizer_.get(), state_);
     // last.pt: an atomic hard link to the newest checkpoint (no second copy of the weights).
-    const auto tmp = (out_dir / "last.pt.tmp").string();
+    const auto tmp = (out_dir_ / "last.pt.tmp").string();
     fs::remove(tmp);
     fs::create_hard_link(path, tmp);
-    fs::rename(tmp, last);
-    prune_checkpoints(out_dir, o.keep_checkpoints);
+    fs::rename(tmp, last_);
+    prune_checkpoints(out_dir_, o_.keep_checkpoints);
     // The learning curve beside log.csv, redrawn with every checkpoint. A picture that cannot be
     // drawn (no gnuplot) is said once and costs nothing else.
     try {
-      write_learning_curve((out_dir / "log.csv").string(), (out_dir / "learning_curve.png").string(),
-                           loop.name + ": " + out_dir.string());
+      write_learning_curve((out_dir_ / "log.csv").string(), (out_dir_ / "learning_curve.png").string(),
+                           loop_.name + ": " + out_dir_.string());
     } catch (const core::FileError& e) {
-      if (!curve_warned) std::fprintf(stderr, "\n%s: warning: %s\n", loop.name.c_str(), e.what());
-      curve_warned = true;
+      if (!curve_warned_) std::fprintf(stderr, "\n%s: warning: %s\n", loop_.name.c_str(), e.what());
+      curve_warned_ = true;
     }
+  }
+
+  struct StepOutcome {
+    double loss = NAN;  // mean over the ranks; NaN when the step was skipped
+    std::vector<double> metrics;
+    int stop = 0;       // the signal any rank was asked to stop with, or 0
   };
 
-  // SIGINT/SIGTERM: finish the step, write a checkpoint, stop (a second signal kills at once).
-  core::StopGuard stop_guard;
-  core::ProgressOptions po;
-  po.unit = "steps";
-  if (!main_rank) po.stream = nullptr;
-  core::Progress progress(loop.name, total - state.step, po);  // the steps of this run
-  TrainResult result;
-  const auto run_start = std::chrono::steady_clock::now();
-  int64_t samples = 0, bad_in_row = 0, current_epoch = -1;
-  double last_val = resuming ? state.last_val : NAN;
-  set_mode(loop.modules, true);
-  // Buffers (BatchNorm running statistics) are restored when a step is skipped: the forward pass
-  // of a non-finite batch has already updated them.
-  std::vector<torch::Tensor> buffers;
-  for (const auto& m : loop.modules) {
-    for (auto& b : m.second->buffers()) buffers.push_back(b);
-  }
-  std::vector<torch::Tensor> saved_buffers(buffers.size());
-  while (state.step < total) {
-    const int64_t epoch = state.step / per_epoch;
-    if (epoch != current_epoch) {
-      loader.start_epoch(epoch, state.step % per_epoch);
-      current_epoch = epoch;
-    }
-    const auto t0 = std::chrono::steady_clock::now();
-    auto batch = loader.next();
-    FD_CHECK(batch.has_value(), "loader ran out of batches at step ", state.step);
-    const double lr = state.step >= decay_step ? o.lr * o.lr_decay_factor : o.lr;
-    set_lr(optimizer, lr);
-    clear_gradients(loop.parameters);
+  // One optimisation step on `batch`. A non-finite loss or gradient on any rank skips the step on
+  // every rank, with the BatchNorm statistics restored (the forward pass has already updated them).
+  StepOutcome optimise(const data::Batch& batch, double lr) {
+    set_lr(*optimizer_, lr);
+    clear_gradients(loop_.parameters);
     {
       torch::NoGradGuard no_grad;
-      for (size_t i = 0; i < buffers.size(); ++i) saved_buffers[i] = buffers[i].clone();
+      for (size_t i = 0; i < buffers_.size(); ++i) saved_buffers_[i] = buffers_[i].clone();
     }
-    auto out = loop.step(batch->to(loop.device), true);
+    auto out = loop_.step(batch.to(loop_.device), true);
+    StepOutcome r;
+    r.metrics = out.metrics;
     double value = out.loss.item<double>();
     bool good = std::isfinite(value);
-    int stop = core::stop_signal();
-    if (dist.enabled()) {
+    r.stop = core::stop_signal();
+    if (dist_.enabled()) {
       // One small all-reduce decides for all ranks: the mean loss, whether any rank's loss is
       // non-finite (then every rank skips), and whether any rank was asked to stop.
-      const auto agreed = dist.all_reduce_sum(
-          torch::tensor({good ? value : 0.0, good ? 0.0 : 1.0, static_cast<double>(stop)}, torch::kFloat64));
+      const auto agreed = dist_.all_reduce_sum(
+          torch::tensor({good ? value : 0.0, good ? 0.0 : 1.0, static_cast<double>(r.stop)}, torch::kFloat64));
       good = agreed[1].item<double>() == 0;
-      value = good ? agreed[0].item<double>() / dist.world_size() : NAN;
-      if (stop == 0 && agreed[2].item<double>() > 0) stop = SIGTERM;
+      value = good ? agreed[0].item<double>() / dist_.world_size() : NAN;
+      if (r.stop == 0 && agreed[2].item<double>() > 0) r.stop = SIGTERM;
     }
     if (good) {
       out.loss.backward();
-      dist.average_gradients(loop.parameters);
+      dist_.average_gradients(loop_.parameters);
       // One reduction per gradient and one synchronisation (no squared copies).
       std::vector<torch::Tensor> norms;
-      for (const auto& p : loop.parameters) {
+      for (const auto& p : loop_.parameters) {
         if (p.grad().defined()) norms.push_back(p.grad().detach().norm().to(torch::kFloat64));
       }
       const double norm2 = norms.empty() ? 0.0 : torch::stack(norms).pow(2).sum().item<double>();
       good = std::isfinite(norm2);
     }
+    r.loss = value;
     if (good) {
-      optimizer.step();
+      optimizer_->step();
       // BatchNorm statistics follow rank 0's, as PyTorch's DDP does (broadcast_buffers).
-      dist.broadcast(buffers);
-      bad_in_row = 0;
-      state.last_loss = value;
-    } else {
-      ++state.skipped_steps;
-      ++bad_in_row;
-      clear_gradients(loop.parameters);
-      {
-        torch::NoGradGuard no_grad;
-        for (size_t i = 0; i < buffers.size(); ++i) buffers[i].copy_(saved_buffers[i]);
-      }
-      if (main_rank) {
-        std::fprintf(stderr, "\n%s: step %lld: non-finite loss or gradient (loss %g), step skipped\n",
-                     loop.name.c_str(), static_cast<long long>(state.step), value);
-      }
-      FD_CHECK(bad_in_row < o.max_bad_steps, bad_in_row,
-               " consecutive steps with a non-finite loss or gradient at step ", state.step,
-               "; stopping. The last good checkpoint is ", last);
+      dist_.broadcast(buffers_);
+      bad_in_row_ = 0;
+      state_.last_loss = value;
+      return r;
     }
-    ++state.step;
-    const double dt = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    // Throughput of all ranks together.
-    const double ips = static_cast<double>(batch->size() * dist.world_size()) / dt;
-    samples += batch->size() * dist.world_size();
-    if (main_rank && val_loader && state.step % o.val_every == 0) {
+    ++state_.skipped_steps;
+    ++bad_in_row_;
+    clear_gradients(loop_.parameters);
+    {
       torch::NoGradGuard no_grad;
-      set_mode(loop.modules, false);
-      val_loader->start_epoch(0);
-      double sum = 0;
-      int n = 0;
-      while (n < o.val_batches) {
-        auto vb = val_loader->next();
-        if (!vb) break;
-        sum += loop.step(vb->to(loop.device), false).loss.item<double>();
-        ++n;
-      }
-      last_val = n > 0 ? sum / n : NAN;
-      state.last_val = last_val;
-      set_mode(loop.modules, true);
+      for (size_t i = 0; i < buffers_.size(); ++i) buffers_[i].copy_(saved_buffers_[i]);
     }
-    std::string row = std::to_string(state.step) + "," + std::to_string(epoch) + "," + format_double(value);
-    for (size_t i = 0; i < loop.metric_names.size(); ++i) {
-      row += "," + format_double(i < out.metrics.size() ? out.metrics[i] : NAN);
+    if (main_rank_) {
+      std::fprintf(stderr, "\n%s: step %lld: non-finite loss or gradient (loss %g), step skipped\n",
+                   loop_.name.c_str(), static_cast<long long>(state_.step), value);
     }
-    row += "," + format_double(lr) + "," + format_double(ips) + "," + format_double(last_val) + "," +
-           std::to_string(state.skipped_steps);
-    if (log) log->row(row);
-    char extra[128];
-    if (std::isfinite(last_val)) {
-      std::snprintf(extra, sizeof(extra), "loss %.4f val %.4f lr %.1e %.2f img/s", value, last_val, lr, ips);
-    } else {
-      std::snprintf(extra, sizeof(extra), "loss %.4f lr %.1e %.2f img/s", value, lr, ips);
-    }
-    progress.step(1, extra);
-    const bool written = (o.checkpoint_every > 0 && state.step % o.checkpoint_every == 0) || state.step == total;
-    if (written) checkpoint();
-    if (const int signal = stop; signal != 0 && state.step < total) {
-      if (!written) checkpoint();
-      progress.finish();
-      throw core::Interrupted(core::str_cat(loop.name, ": ", core::signal_name(signal), " received: stopped after step ",
-                                            state.step, " of ", total, " with checkpoint ", last,
-                                            "; continue with --set train.resume=true"),
-                              signal);
-    }
+    FD_CHECK(bad_in_row_ < o_.max_bad_steps, bad_in_row_,
+             " consecutive steps with a non-finite loss or gradient at step ", state_.step,
+             "; stopping. The last good checkpoint is ", last_);
+    return r;
   }
-  progress.finish();
-  const bool have_last = dist.all_reduce_sum(torch::tensor(main_rank && fs::exists(last) ? 1 : 0)).item<int>() > 0;
-  if (!have_last) checkpoint();
-  dist.barrier();
-  result.steps = state.step;
-  result.skipped_steps = state.skipped_steps;
-  result.final_loss = state.last_loss;
-  result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - run_start).count();
-  result.images_per_s = result.seconds > 0 ? static_cast<double>(samples) / result.seconds : 0;
-  result.checkpoint = last;
-  return result;
-}
+
+  // The mean loss of train.val_batches validation batches (rank 0), in eval mode.
+  double validate() {
+    torch::NoGradGuard no_grad;
+    set_mode(loop_.modules, false);
+    val_loader_->start_epoch(0);
+    double sum = 0;
+    int n = 0;
+    while (n < o_.val_batches) {
+      auto vb = val_loader_->next();
+      if (!vb) break;
+      sum += loop_.step(vb->to(loop_.device), false).loss.item<double>();
+      ++n;
+    }
+    set_mode(loop_.modules, true);
+    return n > 0 ? sum / n : NAN;
+  }
+
+  // log.csv's row and the progress line of the step just done.
+  void report(int64_t epoch, const StepOutcome& r, double lr, double ips) {
+    std::string row = std::to_string(state_.step) + "," + std::to_string(epoch) + "," + format_double(r.loss);
+    for (size_t i = 0; i < loop_.metric_names.size(); ++i) {
+      row += "," + format_double(i < r.metrics.size() ? r.metrics[i] : NAN);
+    }
+    row += "," + format_double(lr) + "," + format_double(ips) + "," + format_double(last_val_) + "," +
+           std::to_string(state_.skipped_steps);
+    if (log_) log_->row(row);
+    char extra[128];
+    if (std::isfinite(last_val_)) {
+      std::snprintf(extra, sizeof(extra), "loss %.4f val %.4f lr %.1e %.2f img/s", r.loss, last_val_, lr, ips);
+    } else {
+      std::snprintf(extra, sizeof(extra), "loss %.4f lr %.1e %.2f img/s", r.loss, lr, ips);
+    }
+    progress_->step(1, extra);
+  }
+
+  // Steps to the end, with validation, logging and checkpoints; SIGINT/SIGTERM finish the step,
+  // write a checkpoint and stop (a second signal kills at once).
+  void train() {
+    core::StopGuard stop_guard;
+    core::ProgressOptions po;
+    po.unit = "steps";
+    if (!main_rank_) po.stream = nullptr;
+    progress_ = std::make_unique<core::Progress>(loop_.name, total_ - state_.step, po);  // the steps of this run
+    run_start_ = std::chrono::steady_clock::now();
+    last_val_ = resuming_ ? state_.last_val : NAN;
+    set_mode(loop_.modules, true);
+    for (const auto& m : loop_.modules) {
+      for (auto& b : m.second->buffers()) buffers_.push_back(b);
+    }
+    saved_buffers_.resize(buffers_.size());
+    int64_t current_epoch = -1;
+    while (state_.step < total_) {
+      const int64_t epoch = state_.step / per_epoch_;
+      if (epoch != current_epoch) {
+        loader_->start_epoch(epoch, state_.step % per_epoch_);
+        current_epoch = epoch;
+      }
+      const auto t0 = std::chrono::steady_clock::now();
+      auto batch = loader_->next();
+      FD_CHECK(batch.has_value(), "loader ran out of batches at step ", state_.step);
+      const double lr = state_.step >= decay_step_ ? o_.lr * o_.lr_decay_factor : o_.lr;
+      const auto outcome = optimise(*batch, lr);
+      ++state_.step;
+      const double dt = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+      // Throughput of all ranks together.
+      const double ips = static_cast<double>(batch->size() * dist_.world_size()) / dt;
+      samples_ += batch->size() * dist_.world_size();
+      if (main_rank_ && val_loader_ && state_.step % o_.val_every == 0) {
+        last_val_ = validate();
+        state_.last_val = last_val_;
+      }
+      report(epoch, outcome, lr, ips);
+      const bool written = (o_.checkpoint_every > 0 && state_.step % o_.checkpoint_every == 0) || state_.step == total_;
+      if (written) checkpoint();
+      if (const int signal = outcome.stop; signal != 0 && state_.step < total_) {
+        if (!written) checkpoint();
+        progress_->finish();
+        throw core::Interrupted(core::str_cat(loop_.name, ": ", core::signal_name(signal),
+                                              " received: stopped after step ", state_.step, " of ", total_,
+                                              " with checkpoint ", last_, "; continue with --set train.resume=true"),
+                                signal);
+      }
+    }
+    progress_->finish();
+  }
+
+  // A run resumed at its end still leaves last.pt; all ranks leave together.
+  TrainResult finish() {
+    const bool have_last =
+        dist_.all_reduce_sum(torch::tensor(main_rank_ && fs::exists(last_) ? 1 : 0)).item<int>() > 0;
+    if (!have_last) checkpoint();
+    dist_.barrier();
+    TrainResult result;
+    result.steps = state_.step;
+    result.skipped_steps = state_.skipped_steps;
+    result.final_loss = state_.last_loss;
+    result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - run_start_).count();
+    result.images_per_s = result.seconds > 0 ? static_cast<double>(samples_) / result.seconds : 0;
+    result.checkpoint = last_;
+    return result;
+  }
+
+  TrainLoop& loop_;
+  const TrainOptions& o_;
+  const fs::path out_dir_;
+  const std::string last_;
+  Distributed dist_;
+  const bool main_rank_;
+  std::unique_ptr<DirLock> lock_;
+  std::unique_ptr<data::DataLoader> loader_, val_loader_;
+  int64_t per_epoch_ = 0, total_ = 0, decay_step_ = 0;
+  std::unique_ptr<FusedAdam> optimizer_;
+  TrainState state_;
+  bool resuming_ = false;
+  std::unique_ptr<CsvLog> log_;
+  std::unique_ptr<core::Progress> progress_;
+  bool curve_warned_ = false;
+  std::vector<torch::Tensor> buffers_, saved_buffers_;
+  std::chrono::steady_clock::time_point run_start_ = std::chrono::steady_clock::now();
+  int64_t samples_ = 0, bad_in_row_ = 0;
+  double last_val_ = NAN;
+};
+
+}  // namespace
+
+TrainResult run_training(TrainLoop& loop) { return TrainingRun(loop).run(); }
 
 }  // namespace fd::train
