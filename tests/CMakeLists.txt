@@ -111,6 +111,9 @@ foreach(route install build)
   set_tests_properties(package.example_${route} PROPERTIES TIMEOUT 900 FIXTURES_REQUIRED product_models)
 endforeach()
 
+# Includes point only downward through the layers, and no source file is over 800 lines.
+add_test(NAME layout.layers COMMAND python3 ${CMAKE_CURRENT_SOURCE_DIR}/layering/check_layers.py ${PROJECT_SOURCE_DIR})
+
 # Data-parallel training: two processes on loopback (c10d / Gloo).
 add_executable(dist_worker train/dist_worker.cpp support/fault_injection.cpp)
 target_link_libraries(dist_worker PRIVATE fusiondepth)
