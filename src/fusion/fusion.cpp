@@ -60,40 +60,61 @@ std::vector<torch::Tensor> run_mvs(nets::CascadeMvsNetImpl& net, const data::Bat
   torch::NoGradGuard no_grad;
   const int64_t b = batch.size();
   std::vector<torch::Tensor> depths(runs.size());
-  // Runs with the same number of sources share forwards; each forward stacks (run, sample) pairs.
+  // The feature pyramid of every frame the runs see, once (the paper's 12 runs see 5 frames):
+  // row slot * b + sample, slot the frame's place in `frames`.
+  std::vector<int> frames;
+  for (const auto& run : runs) {
+    for (int f : run.sources) frames.push_back(f);
+    frames.push_back(run.ref);
+  }
+  std::sort(frames.begin(), frames.end());
+  frames.erase(std::unique(frames.begin(), frames.end()), frames.end());
+  std::map<int, int64_t> slot;
+  std::vector<torch::Tensor> images;
+  for (int f : frames) {
+    slot[f] = static_cast<int64_t>(images.size());
+    images.push_back(batch.image(f));
+  }
+  const auto pyramid = net.features(torch::cat(images, 0));
+  const int64_t height = batch.image(frames[0]).size(2), width = batch.image(frames[0]).size(3);
+  // Runs with the same number of sources share forwards; each forward stacks (run, sample) pairs:
+  // pair k * b + i is run ids[k] on sample i.
   std::map<size_t, std::vector<size_t>> by_count;
   for (size_t r = 0; r < runs.size(); ++r) by_count[runs[r].sources.size()].push_back(r);
   for (const auto& [count, ids] : by_count) {
-    std::vector<torch::Tensor> refs, Ks;
-    std::vector<std::vector<torch::Tensor>> srcs(count), poses(count);
+    std::vector<torch::Tensor> Ks;
+    std::vector<std::vector<torch::Tensor>> poses(count);
     for (size_t r : ids) {
       const auto& run = runs[r];
-      refs.push_back(batch.image(run.ref));
       Ks.push_back(batch.K);
       const auto& world_from_ref = batch.poses[batch.slot(run.ref)];
       for (size_t i = 0; i < count; ++i) {
-        srcs[i].push_back(batch.image(run.sources[i]));
         poses[i].push_back(geometry::relative_pose(batch.poses[batch.slot(run.sources[i])], world_from_ref)
                                .to(torch::kFloat32));
       }
     }
-    const auto ref_all = torch::cat(refs, 0);
     const auto K_all = torch::cat(Ks, 0);
-    std::vector<torch::Tensor> src_all, pose_all;
-    for (size_t i = 0; i < count; ++i) {
-      src_all.push_back(torch::cat(srcs[i], 0));
-      pose_all.push_back(torch::cat(poses[i], 0));
-    }
-    const int64_t n = ref_all.size(0);
+    std::vector<torch::Tensor> pose_all;
+    for (size_t i = 0; i < count; ++i) pose_all.push_back(torch::cat(poses[i], 0));
+    const int64_t n = K_all.size(0);
     std::vector<torch::Tensor> out;
     for (int64_t start = 0; start < n; start += max_batch) {
       const int64_t len = std::min<int64_t>(max_batch, n - start);
-      std::vector<torch::Tensor> s, p;
-      for (size_t i = 0; i < count; ++i) {
-        s.push_back(src_all[i].narrow(0, start, len));
-        p.push_back(pose_all[i].narrow(0, start, len));
+      // The pyramid rows of view v (0 = reference) of every pair of the chunk, view after view.
+      std::vector<int64_t> rows;
+      for (size_t v = 0; v <= count; ++v) {
+        for (int64_t p = start; p < start + len; ++p) {
+          const auto& run = runs[ids[static_cast<size_t>(p / b)]];
+          const int frame = v == 0 ? run.ref : run.sources[v - 1];
+          rows.push_back(slot.at(frame) * b + p % b);
+        }
       }
-      out.push_back(net.forward(ref_all.narrow(0, start, len), s, K_all.narrow(0, start, len), p).stages.back().depth);
+      const auto index = torch::tensor(rows, torch::kInt64).to(pyramid[0].device());
+      std::vector<torch::Tensor> views;
+      for (const auto& level : pyramid) views.push_back(level.index_select(0, index));
+      std::vector<torch::Tensor> p;
+      for (size_t i = 0; i < count; ++i) p.push_back(pose_all[i].narrow(0, start, len));
+      out.push_back(net.forward_features(views, height, width, K_all.narrow(0, start, len), p).stages.back().depth);
     }
     const auto all = torch::cat(out, 0);
     for (size_t k = 0; k < ids.size(); ++k) depths[ids[k]] = all.narrow(0, static_cast<int64_t>(k) * b, b);

@@ -277,20 +277,37 @@ MvsOutput CascadeMvsNetImpl::forward(const torch::Tensor& ref_image,
   check_matrices(K, B, "CascadeMvsNet: K");
 
   // Features of all views at once: [(S+1)B, C, h, w] per level, reference first.
-  const int64_t num_views = static_cast<int64_t>(src_images.size()) + 1;
   std::vector<torch::Tensor> views = {ref_image};
   views.insert(views.end(), src_images.begin(), src_images.end());
+  return forward_features(features(torch::cat(views, 0)), H, W, K, src_from_ref);
+}
+
+std::vector<torch::Tensor> CascadeMvsNetImpl::features(const torch::Tensor& images) {
+  TORCH_CHECK(images.defined() && images.dim() == 4 && images.size(1) == 3,
+              "CascadeMvsNet: images must be [N,3,H,W], got ", images.defined() ? images.sizes() : torch::IntArrayRef{});
   // Under autocast (train.autocast: bf16) only the convolutions run in reduced precision: the
   // feature pyramid and the cost regularisation's 3D convolutions (LibTorch 1.13's autocast runs
   // its transposed ones in float32). Their outputs go back to float32, so the hypotheses and the
   // variance (a difference of two sums: element-wise operations, which autocast leaves alone) are
   // float32; the warps exclude autocast themselves (homography_warp) and the softmax, regression,
   // entropy, f_u and confidence below.
-  const bool autocast = core::any_autocast_enabled();
-  auto features = feature_->forward(normalize_image(torch::cat(views, 0)));
-  if (autocast) {
+  auto features = feature_->forward(normalize_image(images));
+  if (core::any_autocast_enabled()) {
     for (auto& f : features) f = f.to(torch::kFloat32);
   }
+  return features;
+}
+
+MvsOutput CascadeMvsNetImpl::forward_features(const std::vector<torch::Tensor>& features, int64_t H, int64_t W,
+                                              const torch::Tensor& K,
+                                              const std::vector<torch::Tensor>& src_from_ref) {
+  const int64_t num_views = static_cast<int64_t>(src_from_ref.size()) + 1;
+  TORCH_CHECK(features.size() >= options_.num_depths.size(), "CascadeMvsNet: ", features.size(),
+              " feature levels for ", options_.num_depths.size(), " stages");
+  TORCH_CHECK(features[0].size(0) % num_views == 0, "CascadeMvsNet: ", features[0].size(0),
+              " feature rows are not ", num_views, " views of a batch");
+  const int64_t B = features[0].size(0) / num_views;
+  const bool autocast = core::any_autocast_enabled();
 
   MvsOutput out;
   torch::Tensor prev_depth;

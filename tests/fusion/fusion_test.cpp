@@ -13,6 +13,8 @@
 #include "fusiondepth/fusion/depth_filter.h"
 #include "fusiondepth/fusion/fusion.h"
 #include "fusiondepth/geometry/camera.h"
+#include "fusiondepth/geometry/se3.h"
+#include "fusiondepth/nets/cas_mvsnet.h"
 #include "fusiondepth/train/fusion_trainer.h"
 #include "fusiondepth/train/mono_trainer.h"
 #include "fusiondepth/train/mvs_trainer.h"
@@ -368,6 +370,54 @@ TEST(FusionSchedule, PaperViewSetsNeedTwelveDistinctRunsAndSharedRunsAreReused) 
   EXPECT_EQ(schedule_runs({{-1, 1}, {1, -1}, {-1, 1}}).size(), 3u);
   o.view_sets = {{-1, 0}};
   EXPECT_NE(error_of([&] { o.Check(); }).find("fusion.view_sets[0]"), std::string::npos);
+}
+
+// run_mvs computes each frame's pyramid once for all runs (5 frames for the paper's 12 runs) and
+// gives what one forward per run gives, for every sample of the batch and any max_batch.
+TEST(FusionSchedule, RunMvsSharesPyramidsAndMatchesOneForwardPerRun) {
+  torch::manual_seed(3);
+  nets::CascadeMvsOptions m;
+  m.num_depths = {8, 4, 2};
+  nets::CascadeMvsNet net(m);
+  net->eval();
+  const int64_t h = 32, w = 64;
+  std::vector<data::Sample> samples(2);
+  for (size_t i = 0; i < samples.size(); ++i) {
+    auto& s = samples[i];
+    s.frame_ids = {0, -1, 1, -2, 2};
+    s.K = torch::tensor({40.0f, 0.0f, 32.0f, 0.0f, 0.0f, 40.0f, 16.0f, 0.0f, 0.0f, 0.0f, 1.0f, 0.0f, 0.0f, 0.0f, 0.0f, 1.0f})
+              .reshape({4, 4});
+    for (int f : s.frame_ids) {
+      s.images.push_back(torch::rand({3, h, w}));
+      auto pose = torch::eye(4, torch::kFloat64);
+      pose[0][3] = 0.1 * f + 0.03 * static_cast<double>(i);
+      pose[2][3] = 0.5 * f;
+      s.poses.push_back(pose);
+    }
+  }
+  const auto batch = data::collate(samples);
+  FusionOptions o;
+  const auto runs = schedule_runs(o.view_sets);
+  torch::NoGradGuard no_grad;
+  std::vector<torch::Tensor> expected;
+  for (const auto& run : runs) {
+    std::vector<torch::Tensor> srcs, poses;
+    for (int src : run.sources) {
+      srcs.push_back(batch.image(src));
+      poses.push_back(geometry::relative_pose(batch.poses[batch.slot(src)], batch.poses[batch.slot(run.ref)])
+                          .to(torch::kFloat32));
+    }
+    expected.push_back(net->forward(batch.image(run.ref), srcs, batch.K, poses).stages.back().depth);
+  }
+  for (int max_batch : {1, 5, 24}) {
+    const auto depths = run_mvs(*net, batch, runs, max_batch);
+    ASSERT_EQ(depths.size(), runs.size());
+    for (size_t r = 0; r < runs.size(); ++r) {
+      EXPECT_TRUE(torch::allclose(depths[r], expected[r], 1e-4, 1e-4))
+          << "run " << r << ", max_batch " << max_batch << ": max |diff| "
+          << (depths[r] - expected[r]).abs().max().item<double>();
+    }
+  }
 }
 
 TEST(Fusion, AlignsScaleAndRefinesTowardsObservations) {

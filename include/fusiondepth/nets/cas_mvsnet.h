@@ -62,6 +62,15 @@ class CascadeMvsNetImpl : public torch::nn::Module {
   MvsOutput forward(const torch::Tensor& ref_image, const std::vector<torch::Tensor>& src_images,
                     const torch::Tensor& K, const std::vector<torch::Tensor>& src_from_ref);
 
+  // The two halves of forward, for callers that see one image in several runs (the fusion's 12
+  // runs of a frame see 5 images): the feature pyramid of images [N,3,H,W], per stage [N,C,h,w]
+  // float32, and the cascade from the pyramids of the S + 1 views stacked reference first
+  // (per stage [(S+1)B,C,h,w]: views[v] of sample b at row v * B + b). forward(ref, srcs, K, p)
+  // is forward_features(features(cat(ref, srcs)), H, W, K, p).
+  std::vector<torch::Tensor> features(const torch::Tensor& images);
+  MvsOutput forward_features(const std::vector<torch::Tensor>& view_features, int64_t height, int64_t width,
+                             const torch::Tensor& K, const std::vector<torch::Tensor>& src_from_ref);
+
   const CascadeMvsOptions& options() const { return options_; }
 
  private:
