@@ -53,10 +53,66 @@ void add_conv_bn_relu(torch::nn::Sequential& seq, int64_t in, int64_t out, int64
   seq->push_back(torch::nn::ReLU());
 }
 
+// Inference of a float32 CPU layer, with oneDNN available and not switched off
+// (at::globalContext().userEnabledMkldnn(), bench_train_step --mkldnn 0).
+bool use_onednn(const torch::Tensor& x, const torch::Tensor& weight) {
+  return !torch::GradMode::is_enabled() && x.is_cpu() && x.scalar_type() == torch::kFloat32 &&
+         weight.scalar_type() == torch::kFloat32 && at::hasMKLDNN() && at::globalContext().userEnabledMkldnn();
+}
+
+// A Conv3d (same parameters, same checkpoints) that runs on oneDNN in inference on CPU at every
+// batch size. ATen picks its slow reference kernel (slow_conv3d) for 3x3x3 kernels at batch 1
+// when the input is small (its heuristic: N * C * D * H <= 20480, e.g. the first stage's
+// [1, 8, 48, 24, 80] volume at 96x320), 2.5x slower here than oneDNN's; with gradients, or
+// off CPU, or with oneDNN off (at::globalContext().userEnabledMkldnn()), ATen decides as before.
+class Conv3dOneDnnImpl : public torch::nn::Conv3dImpl {
+ public:
+  using torch::nn::Conv3dImpl::Conv3dImpl;
+  torch::Tensor forward(const torch::Tensor& x) {
+    if (use_onednn(x, weight) && options.padding_mode().index() == 0 /* kZeros */) {
+      const auto& pad = c10::get<torch::ExpandingArray<3>>(options.padding());
+      return at::mkldnn_convolution(x.contiguous(), weight, bias.defined() ? c10::optional<torch::Tensor>(bias)
+                                                                           : c10::nullopt,
+                                    *pad, *options.stride(), *options.dilation(), options.groups());
+    }
+    return torch::nn::Conv3dImpl::forward(x);
+  }
+};
+TORCH_MODULE(Conv3dOneDnn);
+
+// The 3x3x3 transposed convolution of stride 2 and padding 1 (no bias) as eight oneDNN
+// convolutions, one per output parity (sub-pixel decomposition): along each axis, output 2m is
+// x[m] w[1] and output 2m + 1 is x[m] w[2] + x[m + 1] w[0], so each parity is a correlation with
+// a 1- or 2-tap slice of the kernel over the input padded by one zero at the end. The same
+// multiply-adds as the transposed convolution, where ATen runs its reference kernel
+// (slow_conv_transpose3d) on CPU. weight: [Cin, Cout, 3, 3, 3]; output cropped to `size`.
+torch::Tensor conv_transpose3d_stride2_onednn(const torch::Tensor& x, const torch::Tensor& weight,
+                                              const std::vector<int64_t>& size) {
+  const auto padded = F::pad(x.contiguous(), F::PadFuncOptions({0, 1, 0, 1, 0, 1}));
+  const auto w = weight.transpose(0, 1);  // [Cout, Cin, 3, 3, 3]: a correlation kernel's layout
+  const int64_t n_d = x.size(2), n_h = x.size(3), n_w = x.size(4);
+  auto out = torch::empty({x.size(0), weight.size(1), 2 * n_d, 2 * n_h, 2 * n_w}, x.options());
+  const auto taps_even = torch::tensor({1}, torch::kInt64), taps_odd = torch::tensor({2, 0}, torch::kInt64);
+  for (int pd = 0; pd < 2; ++pd) {
+    for (int ph = 0; ph < 2; ++ph) {
+      for (int pw = 0; pw < 2; ++pw) {
+        auto k = w.index_select(2, pd ? taps_odd : taps_even)
+                     .index_select(3, ph ? taps_odd : taps_even)
+                     .index_select(4, pw ? taps_odd : taps_even)
+                     .contiguous();
+        auto y = at::mkldnn_convolution(padded, k, c10::nullopt, {0, 0, 0}, {1, 1, 1}, {1, 1, 1}, 1);
+        y = y.slice(2, 0, n_d).slice(3, 0, n_h).slice(4, 0, n_w);  // a 1-tap axis gives n + 1
+        out.slice(2, pd, c10::nullopt, 2).slice(3, ph, c10::nullopt, 2).slice(4, pw, c10::nullopt, 2).copy_(y);
+      }
+    }
+  }
+  return out.slice(2, 0, size[0]).slice(3, 0, size[1]).slice(4, 0, size[2]);
+}
+
 // 3x3x3 Conv3d (no bias) + BN + ReLU.
 torch::nn::Sequential conv3d_bn_relu(int64_t in, int64_t out, int64_t stride) {
   return torch::nn::Sequential(
-      torch::nn::Conv3d(torch::nn::Conv3dOptions(in, out, 3).stride(stride).padding(1).bias(false)),
+      Conv3dOneDnn(torch::nn::Conv3dOptions(in, out, 3).stride(stride).padding(1).bias(false)),
       torch::nn::BatchNorm3d(out), torch::nn::ReLU());
 }
 
@@ -175,7 +231,7 @@ class CasCostRegNetImpl : public torch::nn::Module {
     up11_ = register_module("up11", deconv(16, 8));
     bn11_ = register_module("bn11", torch::nn::BatchNorm3d(8));
     prob_ = register_module(
-        "prob", torch::nn::Conv3d(torch::nn::Conv3dOptions(8, 1, 3).padding(1).bias(false)));
+        "prob", Conv3dOneDnn(torch::nn::Conv3dOptions(8, 1, 3).padding(1).bias(false)));
   }
 
   // cost: [B,C,D,h,w] -> [B,1,D,h,w].
@@ -199,7 +255,9 @@ class CasCostRegNetImpl : public torch::nn::Module {
   static torch::Tensor up(const torch::Tensor& x, torch::nn::ConvTranspose3d& layer,
                           torch::nn::BatchNorm3d& bn, const torch::Tensor& skip) {
     const std::vector<int64_t> size = {skip.size(2), skip.size(3), skip.size(4)};
-    auto y = layer->forward(x, c10::optional<at::IntArrayRef>(at::IntArrayRef(size)));
+    auto y = use_onednn(x, layer->weight)
+                 ? conv_transpose3d_stride2_onednn(x, layer->weight, size)
+                 : layer->forward(x, c10::optional<at::IntArrayRef>(at::IntArrayRef(size)));
     return torch::relu(bn->forward(y));
   }
 
@@ -207,7 +265,7 @@ class CasCostRegNetImpl : public torch::nn::Module {
   torch::nn::Sequential conv4_{nullptr}, conv5_{nullptr}, conv6_{nullptr};
   torch::nn::ConvTranspose3d up7_{nullptr}, up9_{nullptr}, up11_{nullptr};
   torch::nn::BatchNorm3d bn7_{nullptr}, bn9_{nullptr}, bn11_{nullptr};
-  torch::nn::Conv3d prob_{nullptr};
+  Conv3dOneDnn prob_{nullptr};
 };
 
 // f_u: entropy [B,1,h,w] (nats) -> log-variance [B,1,h,w]; 3x3 convs 1->8, 8->8 (ReLU), 8->1.

@@ -288,6 +288,35 @@ TEST(CascadeMvsNet, ForwardShapesWithOneAndTwoSources) {
   }
 }
 
+// In inference on CPU the 3D U-Net runs on oneDNN at any batch size (its convolutions, and the
+// transposed ones as eight convolutions by output parity); with oneDNN switched off, ATen's own
+// kernels give the same volumes. Odd volume sizes (9x13 at 1/4 of 36x52) exercise the crops.
+TEST(CascadeMvsNet, OneDnnInferenceMatchesAtensKernels) {
+  torch::manual_seed(7);
+  auto o = tiny_options();
+  o.num_depths = {12, 6, 4};
+  CascadeMvsNet net(o);
+  net->eval();
+  const int64_t H = 36, W = 52;
+  auto K = batch_K(30.0, 30.0, 25.5, 17.5);
+  const auto ref = torch::rand({1, 3, H, W});
+  const std::vector<torch::Tensor> srcs = {torch::rand({1, 3, H, W}), torch::rand({1, 3, H, W})};
+  const std::vector<torch::Tensor> poses = {geometry::translation_pose(row3(0.3, 0.0, 0.0)),
+                                            geometry::translation_pose(row3(-0.3, 0.0, 0.1))};
+  torch::NoGradGuard no_grad;
+  const auto fast = net->forward(ref, srcs, K, poses);
+  at::globalContext().setUserEnabledMkldnn(false);
+  const auto reference = net->forward(ref, srcs, K, poses);
+  at::globalContext().setUserEnabledMkldnn(true);
+  ASSERT_EQ(fast.stages.size(), reference.stages.size());
+  for (size_t k = 0; k < fast.stages.size(); ++k) {
+    const auto& a = fast.stages[k].probability;
+    const auto& b = reference.stages[k].probability;
+    EXPECT_TRUE(torch::allclose(a, b, 1e-4, 1e-5)) << "stage " << k << ": max |diff| " << (a - b).abs().max().item<double>();
+    EXPECT_TRUE(torch::allclose(fast.stages[k].depth, reference.stages[k].depth, 1e-4, 1e-4)) << "stage " << k;
+  }
+}
+
 TEST(CascadeMvsNet, GradientsReachThePyramidTheRegulariserAndTheHead) {
   CascadeMvsNet net(tiny_options());
   net->train();
