@@ -5,7 +5,9 @@
 //   - one Cascade MVSNet forward (reference + 2 sources): time, and the peak resident memory of the first forward at each size;
 //   - the whole fused inference of one frame (DepthNet + 12 MVSNet runs + check + filter).
 // At 96x320 and 192x640, untrained weights (timings do not depend on them).
-//   bench_fusion [--reps N] [--threads T] [--no-full]
+// --profile N: afterwards, one MVSNet forward and one fused frame at 96x320 under LibTorch's
+// profiler, the top N operators by self time.
+//   bench_fusion [--reps N] [--threads T] [--no-full] [--profile N]
 #include <torch/torch.h>
 
 #include <algorithm>
@@ -21,6 +23,7 @@
 #include "fusiondepth/geometry/se3.h"
 #include "fusiondepth/nets/cas_mvsnet.h"
 #include "fusiondepth/nets/depth_net.h"
+#include "profile.h"
 
 namespace {
 
@@ -92,13 +95,14 @@ torch::Tensor scene_depth(int64_t h, int64_t w, double shift) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  int reps = 5, threads = 0;
+  int reps = 5, threads = 0, profile = 0;
   bool full = true;
   for (int i = 1; i < argc; ++i) {
     const std::string k = argv[i];
     if (k == "--reps" && i + 1 < argc) reps = std::atoi(argv[++i]);
     else if (k == "--threads" && i + 1 < argc) threads = std::atoi(argv[++i]);
     else if (k == "--no-full") full = false;
+    else if (k == "--profile" && i + 1 < argc) profile = std::atoi(argv[++i]);
   }
   const int n_threads = fd::core::set_num_threads(threads);
   torch::NoGradGuard no_grad;
@@ -163,15 +167,30 @@ int main(int argc, char** argv) {
     if (!full) continue;
     fd::nets::DepthNet depth{fd::nets::DepthNetOptions{}};
     depth->eval();
-    const double t_full = time_median(std::max(1, reps / 2), [&] {
+    auto fused_frame = [&] {
       const auto o = depth->forward(batch.image(0));
       const auto d0 = fd::nets::disp_to_depth(o.disp[0], 0.1, 100);
       const auto obs = fd::fusion::mvs_observations(*mvs, batch, fo);
       fd::fusion::fuse(d0, torch::exp(0.5 * o.log_var[0]), obs, fo.filter, false);
-    });
+    };
+    const double t_full = time_median(std::max(1, reps / 2), fused_frame);
     std::printf("fused inference per frame (DepthNet + %zu MVSNet runs + check + filter), %lldx%lld: %.0f ms "
                 "(%.1fx one MVSNet forward)\n",
                 runs.size(), static_cast<long long>(h), static_cast<long long>(w), 1e3 * t_full, t_full / t_mvs);
+    if (profile > 0 && size_index == 0) {
+      using namespace torch::autograd::profiler;
+      const torch::profiler::impl::ProfilerConfig cpu(torch::profiler::impl::ProfilerState::CPU);
+      auto t0 = Clock::now();
+      enableProfilerLegacy(cpu);
+      mvs->forward(batch.image(0), src, batch.K, pose);
+      double ms = 1e3 * std::chrono::duration<double>(Clock::now() - t0).count();
+      print_profile(disableProfilerLegacy(), ms, static_cast<size_t>(profile), "one MVSNet forward");
+      t0 = Clock::now();
+      enableProfilerLegacy(cpu);
+      fused_frame();
+      ms = 1e3 * std::chrono::duration<double>(Clock::now() - t0).count();
+      print_profile(disableProfilerLegacy(), ms, static_cast<size_t>(profile), "one fused frame");
+    }
   }
   return 0;
 }

@@ -16,7 +16,7 @@ echo "== fusion: consistency check + filter per frame, MVSNet forward (time, pea
 if [ $quick -eq 1 ]; then
   build/bench/bench_fusion --reps 1 --no-full
 else
-  build/bench/bench_fusion --reps 5
+  build/bench/bench_fusion --reps 5 --profile 12
 fi
 echo "== loader"
 build/bench/bench_loader --benchmark_repetitions=$reps --benchmark_report_aggregates_only=true
