@@ -122,11 +122,7 @@ DepthResult DepthEstimator::estimate(const torch::Tensor& image) {
                               .mode(torch::kBilinear)
                               .align_corners(false));
   }
-  const auto e = impl_->fuser->mono(x.to(impl_->fuser->device()));
-  eval::FrameDepth d;
-  d.depth = e.first[0][0].cpu();
-  if (e.second.defined()) d.inv_std = e.second[0][0].cpu();
-  return impl_->result(d);
+  return impl_->result(eval::mono_frame_depth(impl_->fuser->mono(x.to(impl_->fuser->device()))));
 }
 
 DepthResult DepthEstimator::fuse(const Window& window) {
@@ -158,14 +154,7 @@ DepthResult DepthEstimator::fuse(const Window& window) {
   }
   s.sequence = "window";
   const auto batch = data::collate({s}).to(impl_->fuser->device());
-  const auto pass = impl_->fuser->run(batch);
-  eval::FrameDepth d;
-  d.depth = pass.fused.depth[0][0].cpu();
-  d.inv_std = pass.fused.sigma[0][0].cpu();
-  d.refined = pass.fused.refined[0][0].cpu();
-  d.scale = pass.fused.scale[0].item<double>();
-  d.fused = true;
-  return impl_->result(d);
+  return impl_->result(eval::fused_frame_depth(impl_->fuser->run(batch)));
 }
 
 int64_t DepthEstimator::stream(data::FrameSource& source, const FrameCallback& on_frame, bool fused) {

@@ -22,6 +22,23 @@ FrameDepth scaled(FrameDepth out, double scale) {
 
 }  // namespace
 
+FrameDepth fused_frame_depth(const Fuser::Pass& pass) {
+  FrameDepth d;
+  d.depth = pass.fused.depth[0][0].cpu();
+  d.inv_std = pass.fused.sigma[0][0].cpu();
+  d.refined = pass.fused.refined[0][0].cpu();
+  d.scale = pass.fused.scale[0].item<double>();
+  d.fused = true;
+  return d;
+}
+
+FrameDepth mono_frame_depth(const std::pair<torch::Tensor, torch::Tensor>& estimate) {
+  FrameDepth d;
+  d.depth = estimate.first[0][0].cpu();
+  if (estimate.second.defined()) d.inv_std = estimate.second[0][0].cpu();
+  return d;
+}
+
 DepthStreamStats stream_depths(data::FrameSource& source, Fuser& fuser, bool fused, const FrameDepthCallback& on_frame) {
   const auto& o = fuser.options();
   if (fused) {
@@ -108,17 +125,10 @@ DepthStreamStats stream_depths(data::FrameSource& source, Fuser& fuser, bool fus
       s.sequence = "stream";
       s.frame = static_cast<int>(t);
       const auto batch = data::collate({s}).to(device);
-      const auto pass = fuser.run(batch);
-      out.depth = pass.fused.depth[0][0].cpu();
-      out.inv_std = pass.fused.sigma[0][0].cpu();
-      out.refined = pass.fused.refined[0][0].cpu();
-      out.scale = pass.fused.scale[0].item<double>();
-      out.fused = true;
+      out = fused_frame_depth(fuser.run(batch));
       ++stats.fused_frames;
     } else {
-      const auto e = fuser.mono(frame_at(t).image.unsqueeze(0).to(device));
-      out.depth = e.first[0][0].cpu();
-      if (e.second.defined()) out.inv_std = e.second[0][0].cpu();
+      out = mono_frame_depth(fuser.mono(frame_at(t).image.unsqueeze(0).to(device)));
     }
     out.seconds = seconds_since(t0);
     if (!align) {

@@ -23,6 +23,11 @@ struct FrameDepth {
   double seconds = 0;     // compute time of this frame (networks + fusion)
 };
 
+// Sample 0 of a fused pass, or of Fuser::mono's (depth, inverse-depth std), as a FrameDepth on
+// the CPU (seconds not set).
+FrameDepth fused_frame_depth(const Fuser::Pass& pass);
+FrameDepth mono_frame_depth(const std::pair<torch::Tensor, torch::Tensor>& estimate);
+
 using FrameDepthCallback = std::function<void(const data::Frame& frame, const FrameDepth& depth)>;
 
 struct DepthStreamStats {
