@@ -78,6 +78,7 @@ set(FD_SOURCES
   src/nets/depth_net.cpp
   src/nets/pose_net.cpp
   src/nets/cas_mvsnet.cpp
+  src/nets/cost_volume_cpu.cpp
   src/nets/export.cpp
   src/losses/photometric.cpp
   src/losses/photometric_cpu.cpp

@@ -3,7 +3,10 @@
 //     excluding the MVSNet, against the time to read and write the tensors involved (a copy of
 //     the same bytes: the memory-bound floor; DESIGN.md's target is within 2x of it);
 //   - one Cascade MVSNet forward (reference + 2 sources): time, and the peak resident memory of the first forward at each size;
-//   - the whole fused inference of one frame (DepthNet + 12 MVSNet runs + check + filter).
+//     beside it the same forward with the cost volume composed of homography warps and sums (the
+//     "before" of nets::variance_volume's fused kernel);
+//   - the whole fused inference of one frame (DepthNet + 12 MVSNet runs + check + filter) and the
+//     process's peak resident memory meanwhile, also with the composed cost volume.
 // At 96x320 and 192x640, untrained weights (timings do not depend on them).
 // --profile N: afterwards, one MVSNet forward and one fused frame at 96x320 under LibTorch's
 // profiler, the top N operators by self time.
@@ -103,6 +106,10 @@ int main(int argc, char** argv) {
     else if (k == "--threads" && i + 1 < argc) threads = std::atoi(argv[++i]);
     else if (k == "--no-full") full = false;
     else if (k == "--profile" && i + 1 < argc) profile = std::atoi(argv[++i]);
+    else {
+      std::fprintf(stderr, "bench_fusion: unknown argument '%s'\n", k.c_str());
+      return 2;
+    }
   }
   const int n_threads = fd::core::set_num_threads(threads);
   torch::NoGradGuard no_grad;
@@ -128,6 +135,9 @@ int main(int argc, char** argv) {
       peak_mb.push_back((status_kb("VmHWM") - rss_start) / 1024.0);
     }
   }
+  const fd::nets::CascadeMvsOptions mo;
+  fd::nets::CascadeMvsNet mvs(mo);
+  mvs->eval();
   for (size_t size_index = 0; size_index < sizes.size(); ++size_index) {
     const auto [h, w] = sizes[size_index];
     const auto batch = make_batch(h, w);
@@ -156,14 +166,16 @@ int main(int argc, char** argv) {
                 fo.view_sets.size(), static_cast<long long>(h), static_cast<long long>(w), 1e3 * t_fusion,
                 static_cast<long long>(inliers), mb, 1e3 * t_copy, t_fusion / t_copy);
 
-    fd::nets::CascadeMvsOptions mo;
-    fd::nets::CascadeMvsNet mvs(mo);
-    mvs->eval();
     std::vector<torch::Tensor> src{batch.image(-1), batch.image(1)};
     std::vector<torch::Tensor> pose{batch.src_from_tgt(-1), batch.src_from_tgt(1)};
     const double t_mvs = time_median(reps, [&] { mvs->forward(batch.image(0), src, batch.K, pose); });
-    std::printf("MVSNet forward (ref + 2 sources, [48,32,8] hypotheses), %lldx%lld: %.1f ms; peak resident memory %.0f MB\n",
-                static_cast<long long>(h), static_cast<long long>(w), 1e3 * t_mvs, peak_mb[size_index]);
+    mvs->set_fused_cost_volume(false);
+    const double t_composite = time_median(reps, [&] { mvs->forward(batch.image(0), src, batch.K, pose); });
+    mvs->set_fused_cost_volume(true);
+    std::printf("MVSNet forward (ref + 2 sources, [48,32,8] hypotheses), %lldx%lld: %.1f ms; peak resident memory %.0f MB; "
+                "with the composed cost volume (warps + sums) %.1f ms: fused %.2fx\n",
+                static_cast<long long>(h), static_cast<long long>(w), 1e3 * t_mvs, peak_mb[size_index],
+                1e3 * t_composite, t_composite / t_mvs);
     if (!full) continue;
     fd::nets::DepthNet depth{fd::nets::DepthNetOptions{}};
     depth->eval();
@@ -173,10 +185,24 @@ int main(int argc, char** argv) {
       const auto obs = fd::fusion::mvs_observations(*mvs, batch, fo);
       fd::fusion::fuse(d0, torch::exp(0.5 * o.log_var[0]), obs, fo.filter, false);
     };
-    const double t_full = time_median(std::max(1, reps / 2), fused_frame);
+    // Peak resident memory of the process while fused frames run (what the fused evaluation
+    // needs at this size; the allocator keeps what earlier steps freed, so this is an upper bound).
+    auto timed_peak = [&](double& peak) {
+      reset_peak();
+      const double t = time_median(std::max(1, reps / 2), fused_frame);
+      peak = status_kb("VmHWM") / 1024.0;
+      return t;
+    };
+    double peak_fused = 0, peak_composite = 0;
+    const double t_full = timed_peak(peak_fused);
+    mvs->set_fused_cost_volume(false);
+    const double t_before = timed_peak(peak_composite);
+    mvs->set_fused_cost_volume(true);
     std::printf("fused inference per frame (DepthNet + %zu MVSNet runs + check + filter), %lldx%lld: %.0f ms "
-                "(%.1fx one MVSNet forward)\n",
-                runs.size(), static_cast<long long>(h), static_cast<long long>(w), 1e3 * t_full, t_full / t_mvs);
+                "(%.1fx one MVSNet forward), process peak %.0f MB; with the composed cost volume %.0f ms, "
+                "peak %.0f MB: fused %.2fx\n",
+                runs.size(), static_cast<long long>(h), static_cast<long long>(w), 1e3 * t_full, t_full / t_mvs,
+                peak_fused, 1e3 * t_before, peak_composite, t_before / t_full);
     if (profile > 0 && size_index == 0) {
       using namespace torch::autograd::profiler;
       const torch::profiler::impl::ProfilerConfig cpu(torch::profiler::impl::ProfilerState::CPU);

@@ -13,6 +13,7 @@
 #include "fusiondepth/core/check.h"
 #include "fusiondepth/geometry/camera.h"
 #include "fusiondepth/geometry/projection.h"
+#include "cost_volume_cpu.h"
 
 namespace fd::nets {
 
@@ -392,18 +393,10 @@ MvsOutput CascadeMvsNetImpl::forward_features(const std::vector<torch::Tensor>& 
                                                  options_.sampling);
     }
 
-    // Variance over views (eq. of MVSNet): E[f^2] - E[f]^2 with the reference broadcast over D.
-    auto ref_feat = feat.slice(0, 0, B).unsqueeze(2);  // [B,C,1,h,w]
-    auto sum = ref_feat;
-    auto sum_sq = ref_feat.pow(2);
-    for (int64_t s = 1; s < num_views; ++s) {
-      auto warped = homography_warp(feat.slice(0, s * B, (s + 1) * B), K_k, K_k,
-                                    src_from_ref[s - 1], stage.hypotheses);  // [B,C,D,h,w]
-      sum = sum + warped;
-      sum_sq = sum_sq + warped.pow(2);
-    }
-    const double inv_n = 1.0 / static_cast<double>(num_views);
-    auto variance = sum_sq * inv_n - (sum * inv_n).pow(2);
+    std::vector<torch::Tensor> sources;
+    for (int64_t s = 1; s < num_views; ++s) sources.push_back(feat.slice(0, s * B, (s + 1) * B));
+    auto variance = variance_volume(feat.slice(0, 0, B), sources, K_k, src_from_ref, stage.hypotheses,
+                                    fused_cost_volume_);
 
     auto cost = cost_reg_[k]->forward(variance).squeeze(1);  // [B,D,h,w]
     c10::impl::ExcludeDispatchKeyGuard no_autocast(kAutocastKeys);
@@ -510,6 +503,51 @@ torch::Tensor homography_warp(const torch::Tensor& src_feature, const torch::Ten
                                     .padding_mode(torch::kZeros)
                                     .align_corners(false));  // [B,C,D*h,w]
   return sampled.view({b, c, d, h, w});
+}
+
+torch::Tensor variance_volume(const torch::Tensor& ref, const std::vector<torch::Tensor>& sources,
+                              const torch::Tensor& K, const std::vector<torch::Tensor>& src_from_ref,
+                              const torch::Tensor& hypotheses, bool fused) {
+  TORCH_CHECK(ref.defined() && ref.dim() == 4, "variance_volume: ref must be [B,C,h,w], got ",
+              ref.defined() ? ref.sizes() : torch::IntArrayRef{});
+  TORCH_CHECK(!sources.empty() && sources.size() == src_from_ref.size(), "variance_volume: ", sources.size(),
+              " sources and ", src_from_ref.size(), " poses (at least one of each)");
+  const int64_t b = ref.size(0);
+  for (const auto& s : sources) {
+    TORCH_CHECK(s.defined() && s.sizes() == ref.sizes(), "variance_volume: source features must have the reference's shape ",
+                ref.sizes(), ", got ", s.defined() ? s.sizes() : torch::IntArrayRef{});
+  }
+  TORCH_CHECK(hypotheses.defined() && hypotheses.dim() == 4 && hypotheses.size(0) == b &&
+                  hypotheses.size(2) == ref.size(2) && hypotheses.size(3) == ref.size(3),
+              "variance_volume: hypotheses must be [B,D,h,w] at the features' size, got ",
+              hypotheses.defined() ? hypotheses.sizes() : torch::IntArrayRef{});
+  check_matrices(K, b, "variance_volume: K");
+  for (const auto& p : src_from_ref) check_matrices(p, b, "variance_volume: src_from_ref");
+  const bool cpu_kernel = fused && !torch::GradMode::is_enabled() && ref.is_cpu() &&
+                          ref.scalar_type() == torch::kFloat32 && hypotheses.scalar_type() == torch::kFloat32;
+  if (cpu_kernel) {
+    std::vector<torch::Tensor> P;
+    const auto K64 = K.to(torch::kFloat64);
+    const auto inv_K = torch::linalg_inv(K64);
+    for (const auto& T : src_from_ref) {
+      P.push_back(torch::bmm(torch::bmm(K64, T.to(torch::kFloat64)), inv_K)
+                      .index({Slice(), Slice(0, 3), Slice()})
+                      .to(torch::kFloat32)
+                      .contiguous());
+    }
+    return detail::variance_volume_cpu(ref.contiguous(), sources, P, hypotheses, kMinWarpDepth);
+  }
+  // E[f^2] - E[f]^2 with the reference broadcast over D.
+  auto ref_feat = ref.unsqueeze(2);  // [B,C,1,h,w]
+  auto sum = ref_feat;
+  auto sum_sq = ref_feat.pow(2);
+  for (size_t s = 0; s < sources.size(); ++s) {
+    auto warped = homography_warp(sources[s], K, K, src_from_ref[s], hypotheses);  // [B,C,D,h,w]
+    sum = sum + warped;
+    sum_sq = sum_sq + warped.pow(2);
+  }
+  const double inv_n = 1.0 / static_cast<double>(sources.size() + 1);
+  return sum_sq * inv_n - (sum * inv_n).pow(2);
 }
 
 torch::Tensor regress_depth(const torch::Tensor& probability, const torch::Tensor& hypotheses) {

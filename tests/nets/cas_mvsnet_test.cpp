@@ -317,6 +317,85 @@ TEST(CascadeMvsNet, OneDnnInferenceMatchesAtensKernels) {
   }
 }
 
+// ---------------------------------------------------------------------------------------------
+// variance_volume
+
+TEST(CascadeMvsCostVolume, FusedKernelMatchesTheCompositionBehindAndOutsideTheSource) {
+  torch::manual_seed(11);
+  const int64_t B = 2, C = 5, h = 7, w = 11, D = 6;
+  const auto ref = torch::randn({B, C, h, w});
+  const std::vector<torch::Tensor> sources = {torch::randn({B, C, h, w}), torch::randn({B, C, h, w})};
+  auto K = torch::cat({batch_K(9.0, 8.0, 5.0, 3.0), batch_K(7.0, 7.5, 4.5, 3.5)}, 0);
+  // Source 0 sideways and rotated about y; source 1 three metres ahead, so that hypotheses
+  // nearer than 3 m fall behind it.
+  auto rot = torch::eye(4).unsqueeze(0).repeat({B, 1, 1});
+  const double a = 0.2;
+  rot.index_put_({Slice(), 0, 0}, std::cos(a));
+  rot.index_put_({Slice(), 0, 2}, std::sin(a));
+  rot.index_put_({Slice(), 2, 0}, -std::sin(a));
+  rot.index_put_({Slice(), 2, 2}, std::cos(a));
+  rot.index_put_({Slice(), 0, 3}, 0.4);
+  const std::vector<torch::Tensor> poses = {rot, geometry::translation_pose(row3(0.1, 0.0, -3.0)).repeat({B, 1, 1})};
+  const auto hyp = 0.5 + 19.5 * torch::rand({B, D, h, w});
+  ASSERT_GT((hyp < 3.0).sum().item<int64_t>(), 0);
+  torch::NoGradGuard no_grad;
+  const auto fused = variance_volume(ref, sources, K, poses, hyp);
+  const auto composite = variance_volume(ref, sources, K, poses, hyp, /*fused=*/false);
+  ASSERT_EQ(dims(fused), (std::vector<int64_t>{B, C, D, h, w}));
+  EXPECT_TRUE(torch::allclose(fused, composite, 1e-4, 1e-5)) << "max |diff| " << max_abs(fused - composite);
+  // The composition is homography_warp's: check one entry by hand too (sample 1, source 1 behind
+  // at a near hypothesis contributes zero).
+  auto near = hyp.clone();
+  near.fill_(1.0);
+  const auto v = variance_volume(ref, {sources[1]}, K, {poses[1]}, near);
+  const auto r = ref.unsqueeze(2).expand({B, C, D, h, w});
+  EXPECT_TRUE(torch::allclose(v, r.pow(2) / 4, 1e-5, 1e-6));  // values (f, 0): variance f^2 / 4
+}
+
+TEST(CascadeMvsCostVolume, IdentityPoseGivesTheHandComputedVariance) {
+  torch::manual_seed(12);
+  const int64_t C = 3, h = 6, w = 9;
+  const auto ref = torch::randn({1, C, h, w});
+  const auto K = batch_K(8.0, 8.0, 4.0, 2.5);
+  const auto eye = torch::eye(4).unsqueeze(0);
+  const auto hyp = planes({1.0, 4.0, 30.0}, h, w);
+  torch::NoGradGuard no_grad;
+  // Views f and f + 2: variance ((1)^2 + (1)^2) / 2 = 1 everywhere, at every depth.
+  auto v = variance_volume(ref, {ref + 2.0}, K, {eye}, hyp);
+  EXPECT_LT(max_abs(v - 1.0), 1e-4);
+  // Views f, f, f + 3: mean f + 1, variance (1 + 1 + 4) / 3 = 2.
+  v = variance_volume(ref, {ref, ref + 3.0}, K, {eye, eye}, hyp);
+  EXPECT_LT(max_abs(v - 2.0), 1e-4);
+  // With gradients the composition runs and the volume is differentiable in the features.
+  torch::GradMode::set_enabled(true);
+  auto leaf = ref.clone().requires_grad_(true);
+  auto g = variance_volume(leaf, {ref + 2.0}, K, {eye}, hyp);
+  EXPECT_TRUE(g.requires_grad());
+  torch::GradMode::set_enabled(false);
+}
+
+TEST(CascadeMvsNet, FusedCostVolumeGivesTheSameForward) {
+  torch::manual_seed(13);
+  auto o = tiny_options();
+  CascadeMvsNet net(o);
+  net->eval();
+  const int64_t H = 32, W = 44;
+  auto K = batch_K(30.0, 30.0, 21.5, 15.5);
+  const auto ref = torch::rand({1, 3, H, W});
+  const std::vector<torch::Tensor> srcs = {torch::rand({1, 3, H, W}), torch::rand({1, 3, H, W})};
+  const std::vector<torch::Tensor> poses = {geometry::translation_pose(row3(0.3, 0.0, 0.0)),
+                                            geometry::translation_pose(row3(-0.2, 0.0, -1.0))};
+  torch::NoGradGuard no_grad;
+  const auto fused = net->forward(ref, srcs, K, poses);
+  net->set_fused_cost_volume(false);
+  const auto composite = net->forward(ref, srcs, K, poses);
+  for (size_t k = 0; k < fused.stages.size(); ++k) {
+    EXPECT_TRUE(torch::allclose(fused.stages[k].probability, composite.stages[k].probability, 1e-4, 1e-5))
+        << "stage " << k;
+    EXPECT_TRUE(torch::allclose(fused.stages[k].depth, composite.stages[k].depth, 1e-4, 1e-4)) << "stage " << k;
+  }
+}
+
 TEST(CascadeMvsNet, GradientsReachThePyramidTheRegulariserAndTheHead) {
   CascadeMvsNet net(tiny_options());
   net->train();

@@ -73,8 +73,13 @@ class CascadeMvsNetImpl : public torch::nn::Module {
 
   const CascadeMvsOptions& options() const { return options_; }
 
+  // Whether the cost volumes are computed by variance_volume's fused CPU kernel where it applies
+  // (the default); false runs the composition homography_warp + sums, for comparisons.
+  void set_fused_cost_volume(bool fused) { fused_cost_volume_ = fused; }
+
  private:
   CascadeMvsOptions options_;
+  bool fused_cost_volume_ = true;
   std::shared_ptr<detail::CasFeatureNetImpl> feature_;
   std::vector<std::shared_ptr<detail::CasCostRegNetImpl>> cost_reg_;
   std::vector<std::shared_ptr<detail::CasUncertaintyHeadImpl>> uncertainty_;
@@ -108,6 +113,17 @@ torch::Tensor depth_hypotheses_around(const torch::Tensor& prev_depth, int64_t d
 torch::Tensor homography_warp(const torch::Tensor& src_feature, const torch::Tensor& K_src,
                               const torch::Tensor& K_ref, const torch::Tensor& src_from_ref,
                               const torch::Tensor& hypotheses);
+
+// The variance cost volume (MVSNet's aggregation): per channel and hypothesis, the variance
+// E[f^2] - E[f]^2 over the reference feature and the S source features warped onto the plane by
+// homography_warp. ref and sources: [B,C,h,w] (the same size); K [B,4,4] at (h,w), the camera of
+// every view; src_from_ref S tensors [B,4,4]; hypotheses [B,D,h,w]. Returns [B,C,D,h,w]. With
+// `fused`, no gradient and float32 CPU tensors, one pass over the volume samples every source
+// and keeps the sums per row (no warped volumes: the output is its only full-size write);
+// otherwise the composition of homography_warp and the sums (differentiable).
+torch::Tensor variance_volume(const torch::Tensor& ref, const std::vector<torch::Tensor>& sources,
+                              const torch::Tensor& K, const std::vector<torch::Tensor>& src_from_ref,
+                              const torch::Tensor& hypotheses, bool fused = true);
 
 // Expectation sum_j p_j d_j of probability and hypotheses [B,D,h,w] -> [B,1,h,w].
 torch::Tensor regress_depth(const torch::Tensor& probability, const torch::Tensor& hypotheses);
