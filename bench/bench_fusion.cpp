@@ -6,11 +6,15 @@
 //     beside it the same forward with the cost volume composed of homography warps and sums (the
 //     "before" of nets::variance_volume's fused kernel);
 //   - the whole fused inference of one frame (DepthNet + 12 MVSNet runs + check + filter) and the
-//     process's peak resident memory meanwhile, also with the composed cost volume.
+//     process's peak resident memory meanwhile, also with the composed cost volume;
+//   - the MVSNet's convolution GFLOP (counted from its architecture) against the measured sgemm
+//     peak: the forward's achieved rate, and the fused frame's time at that peak.
 // At 96x320 and 192x640, untrained weights (timings do not depend on them).
 // --profile N: afterwards, one MVSNet forward and one fused frame at 96x320 under LibTorch's
 // profiler, the top N operators by self time.
-//   bench_fusion [--reps N] [--threads T] [--no-full] [--profile N]
+// --mvs-batch N: fusion.mvs_batch, the (run, sample) pairs per MVSNet forward of a fused frame
+// (default 12).
+//   bench_fusion [--reps N] [--threads T] [--no-full] [--profile N] [--mvs-batch N]
 #include <torch/torch.h>
 
 #include <algorithm>
@@ -95,10 +99,37 @@ torch::Tensor scene_depth(int64_t h, int64_t w, double shift) {
   return (d * (1 + 0.0005 * torch::randn_like(d))).clamp_min(1.0);
 }
 
+// Multiply-adds (G) of the MVSNet's convolutions for `views` feature pyramids and `runs`
+// cascades at H x W (one forward: 3 and 1; a fused frame: 5 and 12), counted from the
+// architecture in nets/cas_mvsnet.cpp (kept in step with it by hand): the 2D pyramid, each
+// stage's 3D U-Net (a transposed convolution: input voxels x 27 x Cin x Cout) and f_u.
+double mvs_gmacs(const fd::nets::CascadeMvsOptions& o, int64_t H, int64_t W, int views, int runs) {
+  const double b = static_cast<double>(o.base_channels), hw = static_cast<double>(H * W);
+  const double pyramid = hw * (27 * 3 * b + 9 * b * b + 4 * b * b + 36 * b * b) +
+                         hw / 4 * (50 * b * b + 72 * b * b + 8 * b * b + 72 * b * b) +
+                         hw / 16 * (200 * b * b + 288 * b * b + 16 * b * b);
+  const int64_t channels[3] = {4 * o.base_channels, 2 * o.base_channels, o.base_channels};
+  double cascade = 0;
+  for (size_t k = 0; k < o.num_depths.size(); ++k) {
+    const int64_t scale = int64_t{1} << (o.num_depths.size() - 1 - k);  // 4, 2, 1
+    int64_t d = o.num_depths[k], h = H / scale, w = W / scale;
+    double v[4];
+    for (double& level : v) {
+      level = static_cast<double>(d * h * w);
+      d = (d + 1) / 2, h = (h + 1) / 2, w = (w + 1) / 2;
+    }
+    const double cin = static_cast<double>(channels[k]);
+    cascade += 27 * (v[0] * (cin * 8 + 8) + v[1] * (8 * 16 + 16 * 16 + 16 * 8) + v[2] * (16 * 32 + 32 * 32 + 32 * 16) +
+                     v[3] * (32 * 64 + 64 * 64 + 64 * 32));
+    if (o.uncertainty) cascade += v[0] / static_cast<double>(o.num_depths[k]) * 9 * (8 + 64 + 8);
+  }
+  return (views * pyramid + runs * cascade) / 1e9;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
-  int reps = 5, threads = 0, profile = 0;
+  int reps = 5, threads = 0, profile = 0, mvs_batch = 0;
   bool full = true;
   for (int i = 1; i < argc; ++i) {
     const std::string k = argv[i];
@@ -106,6 +137,7 @@ int main(int argc, char** argv) {
     else if (k == "--threads" && i + 1 < argc) threads = std::atoi(argv[++i]);
     else if (k == "--no-full") full = false;
     else if (k == "--profile" && i + 1 < argc) profile = std::atoi(argv[++i]);
+    else if (k == "--mvs-batch" && i + 1 < argc) mvs_batch = std::atoi(argv[++i]);
     else {
       std::fprintf(stderr, "bench_fusion: unknown argument '%s'\n", k.c_str());
       return 2;
@@ -117,6 +149,7 @@ int main(int argc, char** argv) {
   std::printf("bench_fusion: %d threads, medians of %d repetitions\n", n_threads, reps);
   fd::fusion::FusionOptions fo;
   fo.consistency.max_relative_depth_error = 0.01;
+  if (mvs_batch > 0) fo.mvs_batch = mvs_batch;
   const auto runs = fd::fusion::schedule_runs(fo.view_sets);
   const std::vector<std::pair<int64_t, int64_t>> sizes{{96, 320}, {192, 640}};
   // Memory first, smallest size first: the peak resident memory of the first MVSNet forward at
@@ -135,6 +168,9 @@ int main(int argc, char** argv) {
       peak_mb.push_back((status_kb("VmHWM") - rss_start) / 1024.0);
     }
   }
+  // After the memory figures: its matrices stay cached by the allocator.
+  const double peak = matmul_gflops(torch::kCPU, false);
+  std::printf("sgemm peak (2048 x 2048, median of 5): %.0f GFLOP/s\n", peak);
   const fd::nets::CascadeMvsOptions mo;
   fd::nets::CascadeMvsNet mvs(mo);
   mvs->eval();
@@ -172,10 +208,12 @@ int main(int argc, char** argv) {
     mvs->set_fused_cost_volume(false);
     const double t_composite = time_median(reps, [&] { mvs->forward(batch.image(0), src, batch.K, pose); });
     mvs->set_fused_cost_volume(true);
+    const double gflop = 2 * mvs_gmacs(mo, h, w, 3, 1);
     std::printf("MVSNet forward (ref + 2 sources, [48,32,8] hypotheses), %lldx%lld: %.1f ms; peak resident memory %.0f MB; "
-                "with the composed cost volume (warps + sums) %.1f ms: fused %.2fx\n",
+                "with the composed cost volume (warps + sums) %.1f ms: fused %.2fx; %.1f GFLOP of convolutions, "
+                "%.0f GFLOP/s (%.0f %% of sgemm)\n",
                 static_cast<long long>(h), static_cast<long long>(w), 1e3 * t_mvs, peak_mb[size_index],
-                1e3 * t_composite, t_composite / t_mvs);
+                1e3 * t_composite, t_composite / t_mvs, gflop, gflop / t_mvs, 100 * gflop / t_mvs / peak);
     if (!full) continue;
     fd::nets::DepthNet depth{fd::nets::DepthNetOptions{}};
     depth->eval();
@@ -198,11 +236,12 @@ int main(int argc, char** argv) {
     mvs->set_fused_cost_volume(false);
     const double t_before = timed_peak(peak_composite);
     mvs->set_fused_cost_volume(true);
+    const double frame_gflop = 2 * mvs_gmacs(mo, h, w, 5, static_cast<int>(runs.size()));
     std::printf("fused inference per frame (DepthNet + %zu MVSNet runs + check + filter), %lldx%lld: %.0f ms "
                 "(%.1fx one MVSNet forward), process peak %.0f MB; with the composed cost volume %.0f ms, "
-                "peak %.0f MB: fused %.2fx\n",
+                "peak %.0f MB: fused %.2fx; the MVSNet's %.0f GFLOP alone at the sgemm peak: %.0f ms\n",
                 runs.size(), static_cast<long long>(h), static_cast<long long>(w), 1e3 * t_full, t_full / t_mvs,
-                peak_fused, 1e3 * t_before, peak_composite, t_before / t_full);
+                peak_fused, 1e3 * t_before, peak_composite, t_before / t_full, frame_gflop, 1e3 * frame_gflop / peak);
     if (profile > 0 && size_index == 0) {
       using namespace torch::autograd::profiler;
       const torch::profiler::impl::ProfilerConfig cpu(torch::profiler::impl::ProfilerState::CPU);

@@ -1,8 +1,11 @@
-// The benchmarks' profile table: LibTorch's (legacy) CPU profiler events as self time per
-// operator, largest first.
+// The benchmarks' profile table, LibTorch's (legacy) CPU profiler events as self time per
+// operator, largest first, and its yardstick, the matrix product's measured rate.
 #pragma once
 
 #include <torch/csrc/autograd/profiler_legacy.h>
+#include <torch/torch.h>
+
+#include <chrono>
 
 #include <algorithm>
 #include <cstdio>
@@ -50,3 +53,31 @@ inline void print_profile(const torch::autograd::profiler::thread_event_lists& l
   }
 }
 
+// Waits for the device's queued kernels (a no-op on the CPU).
+inline void sync(const torch::Device& device) {
+  if (device.is_cuda()) torch::cuda::synchronize(device.index());
+}
+
+// The matrix product's rate in the step's precision: float32 (on a GPU with TF32 as cuDNN's
+// convolutions use it: LibTorch's default is on, cuBLAS's off) or, for a bf16 autocast step,
+// bfloat16 (about twice float32 on CPUs with AVX512-BF16 and on GPUs).
+inline double matmul_gflops(const torch::Device& device, bool bf16) {
+  const bool tf32_cublas = at::globalContext().allowTF32CuBLAS();
+  if (device.is_cuda()) at::globalContext().setAllowTF32CuBLAS(at::globalContext().allowTF32CuDNN());
+  const int64_t n = device.is_cuda() ? 8192 : 2048;
+  const auto options = torch::TensorOptions(device).dtype(bf16 ? torch::kBFloat16 : torch::kFloat32);
+  auto a = torch::rand({n, n}, options), b = torch::rand({n, n}, options);
+  torch::mm(a, b);
+  sync(device);
+  std::vector<double> rates;
+  for (int i = 0; i < 5; ++i) {
+    const auto t0 = std::chrono::steady_clock::now();
+    auto c = torch::mm(a, b);
+    sync(device);
+    const double dt = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    rates.push_back(2.0 * n * n * n / dt / 1e9);
+  }
+  at::globalContext().setAllowTF32CuBLAS(tf32_cublas);
+  std::sort(rates.begin(), rates.end());
+  return rates[rates.size() / 2];
+}
