@@ -12,9 +12,13 @@
 // At 96x320 and 192x640, untrained weights (timings do not depend on them).
 // --profile N: afterwards, one MVSNet forward and one fused frame at 96x320 under LibTorch's
 // profiler, the top N operators by self time.
+// --export-mvs FILE: writes the MVSNet's weights (its batch-norm statistics and scales drawn at
+// random, so that they matter), the forward's inputs and outputs at both sizes and its median time
+// as one dict of tensors (torch::pickle_save), for bench/casmvsnet_forward.py, CasMVSNet's
+// forward in Python on the same weights.
 // --mvs-batch N: fusion.mvs_batch, the (run, sample) pairs per MVSNet forward of a fused frame
 // (default 12).
-//   bench_fusion [--reps N] [--threads T] [--no-full] [--profile N] [--mvs-batch N]
+//   bench_fusion [--reps N] [--threads T] [--no-full] [--profile N] [--mvs-batch N] [--export-mvs FILE]
 #include <torch/torch.h>
 
 #include <algorithm>
@@ -25,6 +29,7 @@
 #include <string>
 #include <vector>
 
+#include "fusiondepth/core/check.h"
 #include "fusiondepth/core/runtime.h"
 #include "fusiondepth/fusion/fusion.h"
 #include "fusiondepth/geometry/se3.h"
@@ -126,17 +131,27 @@ double mvs_gmacs(const fd::nets::CascadeMvsOptions& o, int64_t H, int64_t W, int
   return (views * pyramid + runs * cascade) / 1e9;
 }
 
+// Batch-norm scales, shifts and running statistics drawn around their initial values.
+void perturb_batch_norm(torch::Tensor& weight, torch::Tensor& bias, torch::Tensor& mean, torch::Tensor& var) {
+  weight.uniform_(0.5, 1.5);
+  bias.normal_(0.0, 0.1);
+  mean.normal_(0.0, 0.1);
+  var.uniform_(0.5, 1.5);
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
   int reps = 5, threads = 0, profile = 0, mvs_batch = 0;
   bool full = true;
+  std::string export_path;
   for (int i = 1; i < argc; ++i) {
     const std::string k = argv[i];
     if (k == "--reps" && i + 1 < argc) reps = std::atoi(argv[++i]);
     else if (k == "--threads" && i + 1 < argc) threads = std::atoi(argv[++i]);
     else if (k == "--no-full") full = false;
     else if (k == "--profile" && i + 1 < argc) profile = std::atoi(argv[++i]);
+    else if (k == "--export-mvs" && i + 1 < argc) export_path = argv[++i];
     else if (k == "--mvs-batch" && i + 1 < argc) mvs_batch = std::atoi(argv[++i]);
     else {
       std::fprintf(stderr, "bench_fusion: unknown argument '%s'\n", k.c_str());
@@ -174,6 +189,24 @@ int main(int argc, char** argv) {
   const fd::nets::CascadeMvsOptions mo;
   fd::nets::CascadeMvsNet mvs(mo);
   mvs->eval();
+  c10::Dict<std::string, torch::Tensor> exported;
+  if (!export_path.empty()) {
+    for (const auto& m : mvs->modules()) {
+      if (auto* bn = dynamic_cast<torch::nn::BatchNorm3dImpl*>(m.get())) {
+        perturb_batch_norm(bn->weight, bn->bias, bn->running_mean, bn->running_var);
+      } else if (auto* bn2 = dynamic_cast<torch::nn::BatchNorm2dImpl*>(m.get())) {
+        perturb_batch_norm(bn2->weight, bn2->bias, bn2->running_mean, bn2->running_var);
+      }
+    }
+    for (const auto& p : mvs->named_parameters()) exported.insert("param/" + p.key(), p.value());
+    for (const auto& p : mvs->named_buffers()) exported.insert("param/" + p.key(), p.value());
+    exported.insert("options/num_depths", torch::tensor(mo.num_depths, torch::kInt64));
+    exported.insert("options/interval_ratios", torch::tensor(mo.interval_ratios, torch::kFloat64));
+    exported.insert("options/depth_range", torch::tensor({mo.depth_min, mo.depth_max}, torch::kFloat64));
+    exported.insert("options/base_channels", torch::tensor(mo.base_channels, torch::kInt64));
+    exported.insert("options/uncertainty", torch::tensor(static_cast<int64_t>(mo.uncertainty), torch::kInt64));
+    FD_CHECK_ARG(mo.sampling == "inverse", "--export-mvs: the Python reference samples in inverse depth only");
+  }
   for (size_t size_index = 0; size_index < sizes.size(); ++size_index) {
     const auto [h, w] = sizes[size_index];
     const auto batch = make_batch(h, w);
@@ -214,6 +247,23 @@ int main(int argc, char** argv) {
                 "%.0f GFLOP/s (%.0f %% of sgemm)\n",
                 static_cast<long long>(h), static_cast<long long>(w), 1e3 * t_mvs, peak_mb[size_index],
                 1e3 * t_composite, t_composite / t_mvs, gflop, gflop / t_mvs, 100 * gflop / t_mvs / peak);
+    if (!export_path.empty()) {
+      const std::string key = std::to_string(h) + "x" + std::to_string(w) + "/";
+      const auto out = mvs->forward(batch.image(0), src, batch.K, pose);
+      exported.insert(key + "ref", batch.image(0));
+      for (size_t s = 0; s < src.size(); ++s) {
+        exported.insert(key + "src" + std::to_string(s), src[s]);
+        exported.insert(key + "pose" + std::to_string(s), pose[s]);
+      }
+      exported.insert(key + "K", batch.K);
+      exported.insert(key + "seconds", torch::tensor(t_mvs, torch::kFloat64));
+      for (size_t k = 0; k < out.stages.size(); ++k) {
+        const auto& st = out.stages[k];
+        exported.insert(key + "depth_" + std::to_string(k), st.depth);
+        exported.insert(key + "confidence_" + std::to_string(k), st.confidence);
+        if (st.log_var.defined()) exported.insert(key + "log_var_" + std::to_string(k), st.log_var);
+      }
+    }
     if (!full) continue;
     fd::nets::DepthNet depth{fd::nets::DepthNetOptions{}};
     depth->eval();
@@ -256,6 +306,13 @@ int main(int argc, char** argv) {
       ms = 1e3 * std::chrono::duration<double>(Clock::now() - t0).count();
       print_profile(disableProfilerLegacy(), ms, static_cast<size_t>(profile), "one fused frame");
     }
+  }
+  if (!export_path.empty()) {
+    const auto bytes = torch::pickle_save(c10::IValue(exported));
+    std::ofstream f(export_path, std::ios::binary);
+    f.write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
+    FD_CHECK_ARG(f.good(), "--export-mvs: cannot write ", export_path);
+    std::printf("MVSNet weights, inputs and outputs written to %s\n", export_path.c_str());
   }
   return 0;
 }

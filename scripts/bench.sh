@@ -12,12 +12,25 @@ reps=3
 
 echo "== synthetic renderer (one thread)"
 build/bench/bench_render --benchmark_repetitions=$reps --benchmark_report_aggregates_only=true
+if ! /usr/bin/python3 -c "import torch, torchvision" 2>/dev/null; then
+  echo "bench: installing python3-torch and python3-torchvision for the reference implementations"
+  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends python3-torch python3-torchvision
+fi
+tcmalloc=$(ls /usr/lib/x86_64-linux-gnu/libtcmalloc_minimal.so.4)
+
 echo "== fusion: consistency check + filter per frame, MVSNet forward (time, peak memory), fused inference"
 if [ $quick -eq 1 ]; then
   build/bench/bench_fusion --reps 1 --no-full
 else
   build/bench/bench_fusion --reps 5 --profile 12
 fi
+# CasMVSNet's forward in Python on the same LibTorch, weights and inputs as the C++ forward, timed
+# right after it (the machine drifts within minutes).
+echo "== MVSNet forward, C++ vs Python (same LibTorch, same weights and inputs)"
+mvs_reference=$(mktemp --suffix=.pt)
+build/bench/bench_fusion --reps $((quick ? 1 : 5)) --no-full --export-mvs "$mvs_reference" | grep "^MVSNet forward"
+LD_PRELOAD="$tcmalloc" /usr/bin/python3 bench/casmvsnet_forward.py "$mvs_reference" --reps $((quick ? 1 : 5))
+rm -f "$mvs_reference"
 echo "== loader"
 build/bench/bench_loader --benchmark_repetitions=$reps --benchmark_report_aggregates_only=true
 
@@ -33,11 +46,6 @@ build/bench/bench_ops --benchmark_repetitions=$reps --benchmark_report_aggregate
 # Monodepth2's training step: C++ (this library) against the Python reference on the same
 # LibTorch (Debian's python3-torch), both with tcmalloc and all cores.
 echo "== training step, C++ vs Python (same LibTorch)"
-if ! /usr/bin/python3 -c "import torch, torchvision" 2>/dev/null; then
-  echo "bench: installing python3-torch and python3-torchvision for the reference step"
-  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends python3-torch python3-torchvision
-fi
-tcmalloc=$(ls /usr/lib/x86_64-linux-gnu/libtcmalloc_minimal.so.4)
 steps=8
 [ $quick -eq 1 ] && steps=3
 # Python rows: Monodepth2's step as its trainer computes it (the target's reference) and the
