@@ -9,7 +9,10 @@
 // trainer's train::FusedAdam; and the DepthNet+PoseNet step's three max poolings (ResNet stems),
 // fourteen reflection paddings (the depth decoder's convolutions and disparity heads) and four
 // one-channel 3x3 convolutions (the disparity heads) with fd::nets::max_pool2d /
-// reflection_pad2d / conv3x3_one_output against the ATen operators (oneDNN's convolution).
+// reflection_pad2d / conv3x3_one_output against the ATen operators (oneDNN's convolution). In
+// inference: the MVSNet forward's three cost volumes (reference + 2 sources; 32, 16, 8 channels
+// at 1/4, 1/2 and full resolution; 48, 32, 8 planes), nets::variance_volume's fused kernel
+// against the composition homography_warp + sums.
 //   bench_ops [--benchmark_*]
 #include <benchmark/benchmark.h>
 #include <torch/torch.h>
@@ -17,6 +20,7 @@
 #include "fusiondepth/geometry/camera.h"
 #include "fusiondepth/geometry/projection.h"
 #include "fusiondepth/geometry/se3.h"
+#include "fusiondepth/nets/cas_mvsnet.h"
 #include "fusiondepth/nets/depth_net.h"
 #include "fusiondepth/nets/layers.h"
 #include "fusiondepth/nets/pose_net.h"
@@ -164,6 +168,43 @@ void BM_PoolPadHeadsATen(benchmark::State& state) { layers(state, false); }
 
 BENCHMARK(BM_PoolPadHeadsOurs)->Args({4, 96, 320})->Args({2, 192, 640})->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_PoolPadHeadsATen)->Args({4, 96, 320})->Args({2, 192, 640})->Unit(benchmark::kMillisecond)->UseRealTime();
+
+void cost_volumes(benchmark::State& state, bool fused) {
+  const int64_t H = state.range(0), W = state.range(1);
+  torch::manual_seed(0);
+  torch::NoGradGuard no_grad;
+  struct Stage {
+    torch::Tensor ref, K, hypotheses;
+    std::vector<torch::Tensor> sources;
+  };
+  std::vector<Stage> stages;
+  const int64_t channels[3] = {32, 16, 8}, planes[3] = {48, 32, 8}, scales[3] = {4, 2, 1};
+  for (int k = 0; k < 3; ++k) {
+    const int64_t h = H / scales[k], w = W / scales[k];
+    Stage st;
+    st.ref = torch::randn({1, channels[k], h, w});
+    st.sources = {torch::randn({1, channels[k], h, w}), torch::randn({1, channels[k], h, w})};
+    st.K = fd::geometry::make_intrinsics(0.58 * w, 1.92 * h, 0.5 * w, 0.5 * h).unsqueeze(0);
+    st.hypotheses = fd::nets::depth_hypotheses_initial(1, planes[k], h, w, 1.0, 100.0, "inverse");
+    stages.push_back(st);
+  }
+  // The previous and the next frame of a drive at 1 m per frame.
+  const std::vector<torch::Tensor> poses = {
+      fd::geometry::translation_pose(torch::tensor({{0.05f, 0.0f, 1.0f}})),
+      fd::geometry::translation_pose(torch::tensor({{-0.05f, 0.0f, -1.0f}}))};
+  for (auto _ : state) {
+    for (const auto& st : stages) {
+      auto v = fd::nets::variance_volume(st.ref, st.sources, st.K, poses, st.hypotheses, fused);
+      benchmark::DoNotOptimize(v.data_ptr<float>());
+    }
+  }
+}
+
+void BM_CostVolumesFused(benchmark::State& state) { cost_volumes(state, true); }
+void BM_CostVolumesComposed(benchmark::State& state) { cost_volumes(state, false); }
+
+BENCHMARK(BM_CostVolumesFused)->Args({96, 320})->Args({192, 640})->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_CostVolumesComposed)->Args({96, 320})->Args({192, 640})->Unit(benchmark::kMillisecond)->UseRealTime();
 
 }  // namespace
 

@@ -40,7 +40,8 @@ build/bench/bench_photometric --benchmark_repetitions=$reps --benchmark_report_a
 echo "== operators the library computes its own way, against what they replace: PoseNet stem convolution"
 echo "   (two three-channel against one six-channel), the mono loss's eight warps (warp_rays + fused"
 echo "   warp_grid against warp_to_target per warp), one Adam step (FusedAdam against torch::optim::Adam),"
-echo "   the step's poolings, reflection pads and one-channel heads (fd::nets::layers against ATen / oneDNN)"
+echo "   the step's poolings, reflection pads and one-channel heads (fd::nets::layers against ATen / oneDNN),"
+echo "   an MVSNet forward's three cost volumes in inference (fused kernel against warps + sums)"
 build/bench/bench_ops --benchmark_repetitions=$reps --benchmark_report_aggregates_only=true
 
 # Monodepth2's training step: C++ (this library) against the Python reference on the same
