@@ -26,6 +26,7 @@ add_executable(fusiondepth_tests
   eval/sparsification_test.cpp
   eval/stream_test.cpp
   fusion/fusion_test.cpp
+  fusion/filter_property_test.cpp
   device/device_test.cpp
 )
 target_include_directories(fusiondepth_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
