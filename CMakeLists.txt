@@ -83,6 +83,7 @@ set(FD_SOURCES
   src/losses/photometric.cpp
   src/losses/photometric_cpu.cpp
   src/losses/mvs_loss.cpp
+  src/losses/fusion_loss.cpp
   src/train/adam.cpp
   src/train/checkpoint.cpp
   src/train/distributed.cpp

@@ -16,6 +16,7 @@ add_executable(fusiondepth_tests
   data/synthetic_test.cpp
   nets/nets_test.cpp
   losses/photometric_test.cpp
+  losses/fusion_loss_test.cpp
   train/train_test.cpp
   train/mvs_test.cpp
   train/loop_test.cpp

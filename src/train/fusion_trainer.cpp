@@ -15,6 +15,7 @@
 #include "fusiondepth/data/kitti_odometry.h"
 #include "fusiondepth/fusion/fusion.h"
 #include "fusiondepth/io/text.h"
+#include "fusiondepth/losses/fusion_loss.h"
 #include "fusiondepth/nets/cas_mvsnet.h"
 #include "fusiondepth/nets/depth_net.h"
 #include "fusiondepth/nets/pose_net.h"
@@ -24,7 +25,6 @@
 namespace fd::train {
 
 namespace fs = std::filesystem;
-namespace F = torch::nn::functional;
 
 void FusionTrainerOptions::Check() const {
   data.Check();
@@ -281,22 +281,10 @@ TrainResult train_fusion(const FusionTrainerOptions& o) {
     }
     // Target inverse depth in the network's own scale (the filter ran in the MVS scale).
     const auto target = (fused.state.mu * fused.scale.view({-1, 1, 1, 1})).detach();
-    const auto mask = fused.refined.to(target.dtype());
-    const double refined = mask.mean().item<double>();
-    const int64_t h = target.size(2), w = target.size(3);
-    torch::Tensor nll = torch::zeros({}, target.options());
-    if (refined > 0) {
-      const auto up = F::InterpolateFuncOptions().size(std::vector<int64_t>{h, w}).mode(torch::kBilinear).align_corners(false);
-      for (size_t s = 0; s < out.disp.size(); ++s) {
-        auto disp = s == 0 ? out.disp[s] : F::interpolate(out.disp[s], up);
-        auto log_var = s == 0 ? out.log_var[s] : F::interpolate(out.log_var[s], up);
-        const auto inv = nets::disp_to_inv_depth(disp, o.depth.min_depth, o.depth.max_depth);
-        // |r| / sigma + log sigma with sigma = exp(log_var / 2) (a Laplacian NLL).
-        const auto per_pixel = (target - inv).abs() * torch::exp(-0.5 * log_var) + 0.5 * log_var;
-        nll = nll + (per_pixel * mask).sum() / mask.sum();
-      }
-      nll = nll / static_cast<double>(out.disp.size());
-    }
+    const double refined = fused.refined.to(torch::kFloat64).mean().item<double>();
+    std::vector<torch::Tensor> inv_depth;
+    for (const auto& disp : out.disp) inv_depth.push_back(nets::disp_to_inv_depth(disp, o.depth.min_depth, o.depth.max_depth));
+    const auto nll = losses::fused_depth_nll(target, fused.refined, inv_depth, out.log_var);
     StepOutput step;
     step.loss = mono.total + o.fusion.nll_weight * nll;
     int64_t inliers = 0;
