@@ -182,6 +182,8 @@ void visit(V& v, fusion::ConsistencyOptions& o) {
           "agreeing source views of its view set an observation needs (at least 1)");
   v.field("pixel_noise", o.pixel_noise,
           "matching error behind an observation's variance tau^2 (pixels, as in SVO)");
+  v.field("spread_weight", o.spread_weight,
+          "weight w of (x - median over view sets)^2 added to tau^2 (not in the paper; 0 = off)");
 }
 
 template <typename V>

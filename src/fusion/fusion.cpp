@@ -3,6 +3,7 @@
 #include <torch/torch.h>
 
 #include <algorithm>
+#include <limits>
 #include <map>
 #include <set>
 
@@ -138,7 +139,30 @@ std::vector<Observation> observe(const data::Batch& batch, const std::vector<Mvs
     }
     out.push_back(check_consistency(depth_t, depth_s, batch.K, batch.inv_K, s_from_t, options.consistency));
   }
+  if (options.consistency.spread_weight > 0) add_view_set_spread(out, options.consistency.spread_weight);
   return out;
+}
+
+void add_view_set_spread(std::vector<Observation>& observations, double weight) {
+  FD_CHECK_ARG(weight >= 0, "add_view_set_spread: weight must be >= 0, got ", weight);
+  if (observations.size() < 2 || weight == 0) return;
+  torch::NoGradGuard no_grad;
+  std::vector<torch::Tensor> xs, valid;
+  for (const auto& o : observations) {
+    xs.push_back(o.inv_depth);
+    valid.push_back(o.valid);
+  }
+  const auto v = torch::stack(valid, 0);                                                // [V,B,1,H,W]
+  const auto x = torch::where(v, torch::stack(xs, 0), std::numeric_limits<double>::infinity());
+  const auto sorted = std::get<0>(x.sort(0));                                           // valid first
+  const auto n = v.sum(0, /*keepdim=*/true);                                            // [1,B,1,H,W]
+  const auto lo = torch::div((n - 1).clamp_min(0), 2, "floor");
+  const auto hi = torch::div(n, 2, "floor").clamp_max(static_cast<int64_t>(observations.size()) - 1);
+  const auto median = 0.5 * (sorted.gather(0, lo) + sorted.gather(0, hi)).squeeze(0);  // [B,1,H,W]
+  for (auto& o : observations) {
+    const auto add = weight * (o.inv_depth - median).square();
+    o.tau2 = torch::where(o.valid & (n.squeeze(0) >= 2), o.tau2 + add, o.tau2);
+  }
 }
 
 std::vector<Observation> mvs_observations(nets::CascadeMvsNetImpl& net, const data::Batch& batch,

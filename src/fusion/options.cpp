@@ -17,6 +17,8 @@ void ConsistencyOptions::Check() const {
                min_consistent_views);
   FD_CHECK_ARG(pixel_noise > 0 && std::isfinite(pixel_noise), "fusion.consistency.pixel_noise must be > 0, got ",
                pixel_noise);
+  FD_CHECK_ARG(spread_weight >= 0 && std::isfinite(spread_weight),
+               "fusion.consistency.spread_weight must be >= 0 (0 = off), got ", spread_weight);
 }
 
 void DepthFilterOptions::Check() const {

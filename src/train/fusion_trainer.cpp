@@ -221,7 +221,9 @@ TrainResult train_fusion(const FusionTrainerOptions& o) {
   const auto& c = o.fusion.consistency;
   identity.precision(17);
   identity << "\nconsistency " << c.max_reprojection_error << " " << c.max_relative_depth_error << " "
-           << c.min_consistent_views << " " << c.pixel_noise << "\n";
+           << c.min_consistent_views << " " << c.pixel_noise;
+  if (c.spread_weight > 0) identity << " spread " << c.spread_weight;  // older caches (no spread) stay valid
+  identity << "\n";
   ObservationStore store(*mvs, o.fusion,
                          o.fusion.cache_observations ? (fs::path(o.train.out_dir) / "observations").string() : "",
                          identity.str());

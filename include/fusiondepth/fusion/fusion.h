@@ -46,7 +46,13 @@ size_t run_index(const std::vector<MvsRun>& runs, const MvsRun& run);
 std::vector<torch::Tensor> run_mvs(nets::CascadeMvsNetImpl& net, const data::Batch& batch,
                                    const std::vector<MvsRun>& runs, int max_batch);
 
-// One observation per view set (in the order of options.view_sets) from the runs' depths.
+// Adds the spread between the view sets to each observation's variance: at every pixel,
+// tau_v^2 += weight (x_v - m)^2 with m the median of the valid x_v (the mean of the middle two for
+// an even count). A pixel seen by one view set is unchanged; invalid observations are untouched.
+void add_view_set_spread(std::vector<Observation>& observations, double weight);
+
+// One observation per view set (in the order of options.view_sets) from the runs' depths, with
+// the view sets' spread in their variance when options.consistency.spread_weight > 0.
 std::vector<Observation> observe(const data::Batch& batch, const std::vector<MvsRun>& runs,
                                  const std::vector<torch::Tensor>& run_depths, const FusionOptions& options);
 

@@ -18,6 +18,12 @@ struct ConsistencyOptions {
   int min_consistent_views = 1;
   // SVO's matching error (pixels) behind the observation's variance tau^2 (see consistency.h).
   double pixel_noise = 1.0;
+  // Weight w of the spread between the view sets (not in the paper; 0 = off): each observation's
+  // variance gains w (x_v - m)^2, m the median of the view sets' observations x_v at the pixel
+  // (fusion::add_view_set_spread). An error one view set makes and the others do not becomes
+  // that observation's variance, which the SVO term (a matching error of pixel_noise pixels)
+  // cannot know.
+  double spread_weight = 0.0;
 
   void Check() const;
 };
