@@ -3,6 +3,7 @@
 
 #include <cmath>
 #include <cstdint>
+#include <functional>
 #include <set>
 #include <stdexcept>
 #include <string>
@@ -60,6 +61,32 @@ CascadeMvsOptions tiny_options() {
 std::vector<double> along_d(const torch::Tensor& hyp, int64_t v, int64_t u) {
   auto col = hyp.index({0, Slice(), v, u}).to(torch::kFloat64).contiguous();
   return std::vector<double>(col.data_ptr<double>(), col.data_ptr<double>() + col.numel());
+}
+
+// Runs `net` (in eval mode) on a random reference and two sources (0.3 m to the right and at
+// `second`) with fast(true), then with fast(false), and expects the same probabilities and depths
+// at every stage: a faster path against the one it replaces.
+void expect_same_forward(CascadeMvsNet& net, int64_t H, int64_t W, const torch::Tensor& second,
+                         const std::function<void(bool)>& fast) {
+  net->eval();
+  const auto K = batch_K(30.0, 30.0, 0.5 * (W - 1), 0.5 * (H - 1));
+  const auto ref = torch::rand({1, 3, H, W});
+  const std::vector<torch::Tensor> srcs = {torch::rand({1, 3, H, W}), torch::rand({1, 3, H, W})};
+  const std::vector<torch::Tensor> poses = {geometry::translation_pose(row3(0.3, 0.0, 0.0)),
+                                            geometry::translation_pose(second)};
+  torch::NoGradGuard no_grad;
+  fast(true);
+  const auto a = net->forward(ref, srcs, K, poses);
+  fast(false);
+  const auto b = net->forward(ref, srcs, K, poses);
+  fast(true);
+  ASSERT_EQ(a.stages.size(), b.stages.size());
+  for (size_t k = 0; k < a.stages.size(); ++k) {
+    const auto& p = a.stages[k].probability;
+    const auto& q = b.stages[k].probability;
+    EXPECT_TRUE(torch::allclose(p, q, 1e-4, 1e-5)) << "stage " << k << ": max |diff| " << max_abs(p - q);
+    EXPECT_TRUE(torch::allclose(a.stages[k].depth, b.stages[k].depth, 1e-4, 1e-4)) << "stage " << k;
+  }
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -296,29 +323,8 @@ TEST(CascadeMvsNet, OneDnnInferenceMatchesAtensKernels) {
   auto o = tiny_options();
   o.num_depths = {12, 6, 4};
   CascadeMvsNet net(o);
-  net->eval();
-  const int64_t H = 36, W = 52;
-  auto K = batch_K(30.0, 30.0, 25.5, 17.5);
-  const auto ref = torch::rand({1, 3, H, W});
-  const std::vector<torch::Tensor> srcs = {torch::rand({1, 3, H, W}), torch::rand({1, 3, H, W})};
-  const std::vector<torch::Tensor> poses = {geometry::translation_pose(row3(0.3, 0.0, 0.0)),
-                                            geometry::translation_pose(row3(-0.3, 0.0, 0.1))};
-  torch::NoGradGuard no_grad;
-  const auto fast = net->forward(ref, srcs, K, poses);
-  at::globalContext().setUserEnabledMkldnn(false);
-  const auto reference = net->forward(ref, srcs, K, poses);
-  at::globalContext().setUserEnabledMkldnn(true);
-  ASSERT_EQ(fast.stages.size(), reference.stages.size());
-  for (size_t k = 0; k < fast.stages.size(); ++k) {
-    const auto& a = fast.stages[k].probability;
-    const auto& b = reference.stages[k].probability;
-    EXPECT_TRUE(torch::allclose(a, b, 1e-4, 1e-5)) << "stage " << k << ": max |diff| " << (a - b).abs().max().item<double>();
-    EXPECT_TRUE(torch::allclose(fast.stages[k].depth, reference.stages[k].depth, 1e-4, 1e-4)) << "stage " << k;
-  }
+  expect_same_forward(net, 36, 52, row3(-0.3, 0.0, 0.1), [](bool on) { at::globalContext().setUserEnabledMkldnn(on); });
 }
-
-// ---------------------------------------------------------------------------------------------
-// variance_volume
 
 TEST(CascadeMvsCostVolume, FusedKernelMatchesTheCompositionBehindAndOutsideTheSource) {
   torch::manual_seed(11);
@@ -376,24 +382,8 @@ TEST(CascadeMvsCostVolume, IdentityPoseGivesTheHandComputedVariance) {
 
 TEST(CascadeMvsNet, FusedCostVolumeGivesTheSameForward) {
   torch::manual_seed(13);
-  auto o = tiny_options();
-  CascadeMvsNet net(o);
-  net->eval();
-  const int64_t H = 32, W = 44;
-  auto K = batch_K(30.0, 30.0, 21.5, 15.5);
-  const auto ref = torch::rand({1, 3, H, W});
-  const std::vector<torch::Tensor> srcs = {torch::rand({1, 3, H, W}), torch::rand({1, 3, H, W})};
-  const std::vector<torch::Tensor> poses = {geometry::translation_pose(row3(0.3, 0.0, 0.0)),
-                                            geometry::translation_pose(row3(-0.2, 0.0, -1.0))};
-  torch::NoGradGuard no_grad;
-  const auto fused = net->forward(ref, srcs, K, poses);
-  net->set_fused_cost_volume(false);
-  const auto composite = net->forward(ref, srcs, K, poses);
-  for (size_t k = 0; k < fused.stages.size(); ++k) {
-    EXPECT_TRUE(torch::allclose(fused.stages[k].probability, composite.stages[k].probability, 1e-4, 1e-5))
-        << "stage " << k;
-    EXPECT_TRUE(torch::allclose(fused.stages[k].depth, composite.stages[k].depth, 1e-4, 1e-4)) << "stage " << k;
-  }
+  CascadeMvsNet net(tiny_options());
+  expect_same_forward(net, 32, 44, row3(-0.2, 0.0, -1.0), [&](bool on) { net->set_fused_cost_volume(on); });
 }
 
 TEST(CascadeMvsNet, GradientsReachThePyramidTheRegulariserAndTheHead) {
