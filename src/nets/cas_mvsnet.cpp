@@ -133,6 +133,13 @@ double stage_interval(const CascadeMvsOptions& o, size_t k) {
   return range / kBaseIntervals * o.interval_ratios[k];
 }
 
+// P = K_src src_from_ref K_ref^-1 [B,4,4] in float64: maps (d u, d v, d, 1) of a reference pixel
+// at depth d to the source's homogeneous pixel (homography_warp and variance_volume's kernel).
+torch::Tensor source_projection(const torch::Tensor& K_src, const torch::Tensor& src_from_ref, const torch::Tensor& K_ref) {
+  return torch::bmm(torch::bmm(K_src.to(torch::kFloat64), src_from_ref.to(torch::kFloat64)),
+                    torch::linalg_inv(K_ref.to(torch::kFloat64)));
+}
+
 // CasMVSNet's confidence: 4-bin probability mass around floor(expected index), no gradient.
 torch::Tensor photometric_confidence(const torch::Tensor& probability) {
   torch::NoGradGuard no_grad;
@@ -477,10 +484,7 @@ torch::Tensor homography_warp(const torch::Tensor& src_feature, const torch::Ten
   const auto dtype = src_feature.scalar_type();
   c10::impl::ExcludeDispatchKeyGuard no_autocast(kAutocastKeys);  // the geometry in the input's dtype
 
-  // P = K_src * src_from_ref * K_ref^-1 maps (d u, d v, d, 1) to the source's homogeneous pixel.
-  auto P = torch::bmm(torch::bmm(K_src.to(torch::kFloat64), src_from_ref.to(torch::kFloat64)),
-                      torch::linalg_inv(K_ref.to(torch::kFloat64)))
-               .to(dtype);
+  auto P = source_projection(K_src, src_from_ref, K_ref).to(dtype);
   auto rot = P.index({Slice(), Slice(0, 3), Slice(0, 3)});    // [B,3,3]
   auto trans = P.index({Slice(), Slice(0, 3), Slice(3, 4)});  // [B,3,1]
   auto pix = geometry::pixel_grid(h, w, src_feature.options());  // [3,N]
@@ -527,13 +531,8 @@ torch::Tensor variance_volume(const torch::Tensor& ref, const std::vector<torch:
                           ref.scalar_type() == torch::kFloat32 && hypotheses.scalar_type() == torch::kFloat32;
   if (cpu_kernel) {
     std::vector<torch::Tensor> P;
-    const auto K64 = K.to(torch::kFloat64);
-    const auto inv_K = torch::linalg_inv(K64);
     for (const auto& T : src_from_ref) {
-      P.push_back(torch::bmm(torch::bmm(K64, T.to(torch::kFloat64)), inv_K)
-                      .index({Slice(), Slice(0, 3), Slice()})
-                      .to(torch::kFloat32)
-                      .contiguous());
+      P.push_back(source_projection(K, T, K).index({Slice(), Slice(0, 3), Slice()}).to(torch::kFloat32).contiguous());
     }
     return detail::variance_volume_cpu(ref.contiguous(), sources, P, hypotheses, kMinWarpDepth);
   }
