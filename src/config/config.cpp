@@ -184,6 +184,8 @@ void visit(V& v, fusion::ConsistencyOptions& o) {
           "matching error behind an observation's variance tau^2 (pixels, as in SVO)");
   v.field("spread_weight", o.spread_weight,
           "weight w of (x - median over view sets)^2 added to tau^2 (not in the paper; 0 = off)");
+  v.field("uncertainty_weight", o.uncertainty_weight,
+          "weight b: tau^2 times exp(b (U - median U)), U the MVSNet's log-variance (not in paper; 0 = off)");
 }
 
 template <typename V>

@@ -22,6 +22,9 @@ void check_fused_options(const FusedEvalOptions& o) {
   o.fusion.Check();
   o.eval.Check();
   FD_CHECK_ARG(o.depth.uncertainty, "the fusion needs the DepthNet's uncertainty head (model.depth.uncertainty: true)");
+  FD_CHECK_ARG(o.fusion.consistency.uncertainty_weight == 0 || o.mvs.uncertainty,
+               "fusion.consistency.uncertainty_weight needs the MVSNet's uncertainty head "
+               "(model.mvs.uncertainty: true)");
   std::set<int> ids(o.data.frame_ids.begin(), o.data.frame_ids.end());
   for (int f : o.fusion.offsets()) {
     FD_CHECK_ARG(ids.count(f), "data.frame_ids must contain frame offset ", f, " of fusion.view_sets");
@@ -56,10 +59,11 @@ Fuser::Pass Fuser::run(const data::Batch& batch) {
   Pass p;
   std::tie(p.mono_depth, p.mono_std) = mono(batch.image(0));
   auto t0 = FuserClock::now();
-  const auto depths = fusion::run_mvs(*mvs_, batch, runs_, options_.fusion.mvs_batch);
+  std::vector<torch::Tensor> log_vars;
+  const auto depths = fusion::run_mvs(*mvs_, batch, runs_, options_.fusion.mvs_batch, &log_vars);
   seconds_mvs_ += seconds_since(t0, device_);
   t0 = FuserClock::now();
-  p.observations = fusion::observe(batch, runs_, depths, options_.fusion);
+  p.observations = fusion::observe(batch, runs_, depths, options_.fusion, log_vars);
   p.fused = fusion::fuse(p.mono_depth, p.mono_std, p.observations, options_.fusion.filter, options_.align_scale());
   seconds_fusion_ += seconds_since(t0, device_);
   p.mvs_depth = depths[mvs_reference_];

@@ -55,12 +55,13 @@ size_t run_index(const std::vector<MvsRun>& runs, const MvsRun& run) {
 }
 
 std::vector<torch::Tensor> run_mvs(nets::CascadeMvsNetImpl& net, const data::Batch& batch,
-                                   const std::vector<MvsRun>& runs, int max_batch) {
+                                   const std::vector<MvsRun>& runs, int max_batch,
+                                   std::vector<torch::Tensor>* log_vars) {
   FD_CHECK_ARG(max_batch >= 1, "run_mvs: max_batch must be >= 1");
   FD_CHECK_ARG(!batch.poses.empty(), "the fusion needs poses: the dataset has no poses file");
   torch::NoGradGuard no_grad;
   const int64_t b = batch.size();
-  std::vector<torch::Tensor> depths(runs.size());
+  std::vector<torch::Tensor> depths(runs.size()), uncertainties(runs.size());
   // The feature pyramid of every frame the runs see, once (the paper's 12 runs see 5 frames):
   // row slot * b + sample, slot the frame's place in `frames`.
   std::vector<int> frames;
@@ -98,7 +99,7 @@ std::vector<torch::Tensor> run_mvs(nets::CascadeMvsNetImpl& net, const data::Bat
     std::vector<torch::Tensor> pose_all;
     for (size_t i = 0; i < count; ++i) pose_all.push_back(torch::cat(poses[i], 0));
     const int64_t n = K_all.size(0);
-    std::vector<torch::Tensor> out;
+    std::vector<torch::Tensor> out, out_log_var;
     for (int64_t start = 0; start < n; start += max_batch) {
       const int64_t len = std::min<int64_t>(max_batch, n - start);
       // The pyramid rows of view v (0 = reference) of every pair of the chunk, view after view.
@@ -115,21 +116,39 @@ std::vector<torch::Tensor> run_mvs(nets::CascadeMvsNetImpl& net, const data::Bat
       for (const auto& level : pyramid) views.push_back(level.index_select(0, index));
       std::vector<torch::Tensor> p;
       for (size_t i = 0; i < count; ++i) p.push_back(pose_all[i].narrow(0, start, len));
-      out.push_back(net.forward_features(views, height, width, K_all.narrow(0, start, len), p).stages.back().depth);
+      const auto last = net.forward_features(views, height, width, K_all.narrow(0, start, len), p).stages.back();
+      out.push_back(last.depth);
+      out_log_var.push_back(last.log_var);
     }
     const auto all = torch::cat(out, 0);
-    for (size_t k = 0; k < ids.size(); ++k) depths[ids[k]] = all.narrow(0, static_cast<int64_t>(k) * b, b);
+    const auto all_log_var = out_log_var[0].defined() ? torch::cat(out_log_var, 0) : torch::Tensor();
+    for (size_t k = 0; k < ids.size(); ++k) {
+      depths[ids[k]] = all.narrow(0, static_cast<int64_t>(k) * b, b);
+      if (all_log_var.defined()) uncertainties[ids[k]] = all_log_var.narrow(0, static_cast<int64_t>(k) * b, b);
+    }
   }
+  if (log_vars != nullptr) *log_vars = std::move(uncertainties);
   return depths;
 }
 
 std::vector<Observation> observe(const data::Batch& batch, const std::vector<MvsRun>& runs,
-                                 const std::vector<torch::Tensor>& run_depths, const FusionOptions& options) {
+                                 const std::vector<torch::Tensor>& run_depths, const FusionOptions& options,
+                                 const std::vector<torch::Tensor>& run_log_vars) {
   FD_CHECK_ARG(run_depths.size() == runs.size(), "observe: ", runs.size(), " runs but ", run_depths.size(), " depths");
+  const double beta = options.consistency.uncertainty_weight;
+  if (beta > 0) {
+    FD_CHECK_ARG(run_log_vars.size() == runs.size() &&
+                     std::all_of(run_log_vars.begin(), run_log_vars.end(), [](const auto& u) { return u.defined(); }),
+                 "fusion.consistency.uncertainty_weight > 0 needs the MVSNet's log-variance of every run "
+                 "(model.mvs.uncertainty: true)");
+  }
   std::vector<Observation> out;
+  std::vector<torch::Tensor> log_var_t;
   const auto& world_from_t = batch.poses[batch.slot(0)];
   for (const auto& set : options.view_sets) {
-    const auto& depth_t = run_depths[run_index(runs, make_run(0, set))];
+    const size_t t_run = run_index(runs, make_run(0, set));
+    const auto& depth_t = run_depths[t_run];
+    if (beta > 0) log_var_t.push_back(run_log_vars[t_run]);
     std::vector<torch::Tensor> depth_s, s_from_t;
     for (int s : set) {
       auto others = without(set, s);
@@ -140,7 +159,30 @@ std::vector<Observation> observe(const data::Batch& batch, const std::vector<Mvs
     out.push_back(check_consistency(depth_t, depth_s, batch.K, batch.inv_K, s_from_t, options.consistency));
   }
   if (options.consistency.spread_weight > 0) add_view_set_spread(out, options.consistency.spread_weight);
+  if (beta > 0) scale_by_mvs_uncertainty(out, log_var_t, beta);
   return out;
+}
+
+void scale_by_mvs_uncertainty(std::vector<Observation>& observations, const std::vector<torch::Tensor>& log_vars,
+                              double weight) {
+  FD_CHECK_ARG(weight >= 0 && std::isfinite(weight), "scale_by_mvs_uncertainty: weight must be >= 0, got ", weight);
+  FD_CHECK_ARG(log_vars.size() == observations.size(), "scale_by_mvs_uncertainty: ", observations.size(),
+               " observations but ", log_vars.size(), " log-variances");
+  if (weight == 0) return;
+  torch::NoGradGuard no_grad;
+  for (size_t v = 0; v < observations.size(); ++v) {
+    auto& o = observations[v];
+    const auto& u = log_vars[v];
+    FD_CHECK_ARG(u.defined() && u.sizes() == o.tau2.sizes(), "scale_by_mvs_uncertainty: log-variance ", v,
+                 " must be ", o.tau2.sizes(), ", got ", u.defined() ? u.sizes() : c10::IntArrayRef{});
+    auto median = torch::zeros({o.tau2.size(0), 1, 1, 1}, u.options());
+    for (int64_t i = 0; i < o.tau2.size(0); ++i) {
+      const auto seen = u[i].masked_select(o.valid[i]);
+      if (seen.numel() > 0) median[i] = seen.median();
+    }
+    const auto factor = (weight * (u - median)).clamp(-30.0, 30.0).exp().to(o.tau2.dtype());
+    o.tau2 = torch::where(o.valid, o.tau2 * factor, o.tau2);
+  }
 }
 
 void add_view_set_spread(std::vector<Observation>& observations, double weight) {
@@ -168,7 +210,9 @@ void add_view_set_spread(std::vector<Observation>& observations, double weight) 
 std::vector<Observation> mvs_observations(nets::CascadeMvsNetImpl& net, const data::Batch& batch,
                                           const FusionOptions& options) {
   const auto runs = schedule_runs(options.view_sets);
-  return observe(batch, runs, run_mvs(net, batch, runs, options.mvs_batch), options);
+  std::vector<torch::Tensor> log_vars;
+  const auto depths = run_mvs(net, batch, runs, options.mvs_batch, &log_vars);
+  return observe(batch, runs, depths, options, log_vars);
 }
 
 FusionResult fuse(const torch::Tensor& mono_depth, const torch::Tensor& mono_inv_std,

@@ -19,6 +19,8 @@ void ConsistencyOptions::Check() const {
                pixel_noise);
   FD_CHECK_ARG(spread_weight >= 0 && std::isfinite(spread_weight),
                "fusion.consistency.spread_weight must be >= 0 (0 = off), got ", spread_weight);
+  FD_CHECK_ARG(uncertainty_weight >= 0 && std::isfinite(uncertainty_weight),
+               "fusion.consistency.uncertainty_weight must be >= 0 (0 = off), got ", uncertainty_weight);
 }
 
 void DepthFilterOptions::Check() const {

@@ -42,19 +42,31 @@ size_t run_index(const std::vector<MvsRun>& runs, const MvsRun& run);
 
 // Final-stage MVS depth [B,1,H,W] of every run for every sample of the batch (no gradient). The
 // batch needs every offset of the runs among its frame_ids, and poses. Runs of all samples are
-// stacked into forwards of at most max_batch.
+// stacked into forwards of at most max_batch. With log_vars, it receives each run's final-stage
+// log-variance U [B,1,H,W] (eq. 5; undefined tensors when the MVSNet has no uncertainty heads).
 std::vector<torch::Tensor> run_mvs(nets::CascadeMvsNetImpl& net, const data::Batch& batch,
-                                   const std::vector<MvsRun>& runs, int max_batch);
+                                   const std::vector<MvsRun>& runs, int max_batch,
+                                   std::vector<torch::Tensor>* log_vars = nullptr);
 
 // Adds the spread between the view sets to each observation's variance: at every pixel,
 // tau_v^2 += weight (x_v - m)^2 with m the median of the valid x_v (the mean of the middle two for
 // an even count). A pixel seen by one view set is unchanged; invalid observations are untouched.
 void add_view_set_spread(std::vector<Observation>& observations, double weight);
 
+// Multiplies each observation's variance by exp(weight (U - m)) where it is valid: U the
+// log-variance [B,1,H,W] of the MVS run behind it (log_vars[v] for observations[v]), m the median
+// of U over the observation's valid pixels of each image (the lower middle value for an even
+// count). The exponent is clamped to +-30.
+void scale_by_mvs_uncertainty(std::vector<Observation>& observations, const std::vector<torch::Tensor>& log_vars,
+                              double weight);
+
 // One observation per view set (in the order of options.view_sets) from the runs' depths, with
-// the view sets' spread in their variance when options.consistency.spread_weight > 0.
+// the view sets' spread in their variance when options.consistency.spread_weight > 0, and scaled
+// by the MVSNet's uncertainty when options.consistency.uncertainty_weight > 0 (which needs the
+// runs' log-variances, run_log_vars in the order of runs).
 std::vector<Observation> observe(const data::Batch& batch, const std::vector<MvsRun>& runs,
-                                 const std::vector<torch::Tensor>& run_depths, const FusionOptions& options);
+                                 const std::vector<torch::Tensor>& run_depths, const FusionOptions& options,
+                                 const std::vector<torch::Tensor>& run_log_vars = {});
 
 // run_mvs + observe.
 std::vector<Observation> mvs_observations(nets::CascadeMvsNetImpl& net, const data::Batch& batch,

@@ -24,6 +24,14 @@ struct ConsistencyOptions {
   // that observation's variance, which the SVO term (a matching error of pixel_noise pixels)
   // cannot know.
   double spread_weight = 0.0;
+  // Weight beta of the MVSNet's own uncertainty (not in the paper; 0 = off): each observation's
+  // variance is multiplied by exp(beta (U - m)), U the log-variance f_u (eq. 5, learned by the
+  // NLL of eq. 6) of the view set's run with t as the reference, m its median over the
+  // observation's pixels of the image (fusion::scale_by_mvs_uncertainty). The median pixel keeps
+  // its SVO variance, so pixel_noise stays the scale; where the MVSNet knows its photometric match
+  // is poor (moving cars, occlusions, reflections) the observation weighs less. Needs the MVSNet's
+  // uncertainty head (model.mvs.uncertainty).
+  double uncertainty_weight = 0.0;
 
   void Check() const;
 };
