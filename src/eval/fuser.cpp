@@ -64,7 +64,8 @@ Fuser::Pass Fuser::run(const data::Batch& batch) {
   seconds_mvs_ += seconds_since(t0, device_);
   t0 = FuserClock::now();
   p.observations = fusion::observe(batch, runs_, depths, options_.fusion, log_vars);
-  p.fused = fusion::fuse(p.mono_depth, p.mono_std, p.observations, options_.fusion.filter, options_.align_scale());
+  p.fused =
+      fusion::fuse(p.mono_depth, p.mono_std, p.observations, options_.fusion.filter, options_.align_scale(), &batch);
   seconds_fusion_ += seconds_since(t0, device_);
   p.mvs_depth = depths[mvs_reference_];
   return p;

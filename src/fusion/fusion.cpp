@@ -8,7 +8,9 @@
 #include <set>
 
 #include "fusiondepth/core/check.h"
+#include "fusiondepth/geometry/projection.h"
 #include "fusiondepth/geometry/se3.h"
+#include "fusiondepth/losses/photometric.h"
 #include "fusiondepth/nets/cas_mvsnet.h"
 
 namespace fd::fusion {
@@ -215,12 +217,30 @@ std::vector<Observation> mvs_observations(nets::CascadeMvsNetImpl& net, const da
   return observe(batch, runs, depths, options, log_vars);
 }
 
+torch::Tensor reprojection_error(const data::Batch& views, const torch::Tensor& depth, double alpha) {
+  FD_CHECK_ARG(!views.poses.empty(), "reprojection_error: the frames have no poses");
+  FD_CHECK_ARG(views.frame_ids.size() >= 2, "reprojection_error: the frames need a source besides the target");
+  torch::NoGradGuard no_grad;
+  const auto& target = views.image(0);
+  torch::Tensor best;
+  for (int f : views.frame_ids) {
+    if (f == 0) continue;
+    const auto warped = geometry::warp_to_target(views.image(f), depth.to(target.dtype()), views.inv_K, views.K,
+                                                 views.src_from_tgt(f));
+    const auto e = losses::photometric_error(warped.image, target, alpha);
+    best = best.defined() ? torch::minimum(best, e) : e;
+  }
+  return best;
+}
+
 FusionResult fuse(const torch::Tensor& mono_depth, const torch::Tensor& mono_inv_std,
                   const std::vector<Observation>& observations, const DepthFilterOptions& options,
-                  bool align_scale) {
+                  bool align_scale, const data::Batch* views) {
   torch::NoGradGuard no_grad;
   FD_CHECK_ARG(mono_depth.defined() && mono_depth.dim() == 4 && mono_depth.size(1) == 1,
                "fuse: mono_depth must be [B,1,H,W]");
+  FD_CHECK_ARG(!options.photometric_gate || views != nullptr,
+               "fusion.filter.photometric_gate needs the frames of the observations (fuse's views)");
   const int64_t b = mono_depth.size(0);
   FusionResult r;
   r.scale = torch::ones({b}, mono_depth.options());
@@ -250,14 +270,20 @@ FusionResult fuse(const torch::Tensor& mono_depth, const torch::Tensor& mono_inv
   r.num_updates = torch::zeros_like(mono_depth, mono_depth.options().dtype(torch::kLong));
   const double k = options.max_depth_ratio;
   const auto mu0 = r.state.mu.clone();  // the prior: the gate's and the disagreement's reference
+  torch::Tensor prior_error;
+  if (options.photometric_gate) prior_error = reprojection_error(*views, r.prior_depth);
   for (const auto& o : observations) {
     auto used = o.valid;
     if (k > 0) used = used & (o.inv_depth * k >= mu0) & (o.inv_depth <= mu0 * k);
+    if (options.photometric_gate) {
+      const auto depth = torch::where(used, 1.0 / o.inv_depth.clamp_min(options.min_inv_depth), r.prior_depth);
+      used = used & (reprojection_error(*views, depth) <= prior_error + options.photometric_margin);
+    }
     const auto updated = update_depth_filter_masked(r.state, o.inv_depth, o.tau2, used);
     r.num_updates = r.num_updates + updated.to(torch::kLong);
     const int64_t n = used.sum().item<int64_t>();
     r.inliers.push_back(n);
-    r.gated.push_back(k > 0 ? o.valid.sum().item<int64_t>() - n : 0);
+    r.gated.push_back(k > 0 || options.photometric_gate ? o.valid.sum().item<int64_t>() - n : 0);
     r.used.push_back(used);
   }
   r.refined = r.num_updates > 0;

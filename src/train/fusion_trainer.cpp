@@ -283,7 +283,7 @@ TrainResult train_fusion(const FusionTrainerOptions& o) {
       const auto prior_out = prior ? prior->forward(b.image(0)) : nets::DepthNetOutput{};
       const auto& p = prior ? prior_out : out;
       const auto e = nets::depth_estimate(p, o.depth);
-      fused = fusion::fuse(e.depth, e.inv_depth_std, fusion::unpack_observations(packed), o.fusion.filter, align);
+      fused = fusion::fuse(e.depth, e.inv_depth_std, fusion::unpack_observations(packed), o.fusion.filter, align, &b);
     }
     // Target inverse depth in the network's own scale (the filter ran in the MVS scale).
     const auto target = (fused.state.mu * fused.scale.view({-1, 1, 1, 1})).detach();

@@ -514,6 +514,69 @@ TEST(Fusion, DepthRatioGateKeepsThePriorWhereTheObservationIsFarOff) {
   EXPECT_NE(error_of([&] { fo.Check(); }).find("must be 0 (off) or > 1"), std::string::npos);
 }
 
+// A textured wall 10 m ahead seen by five cameras (frames 0, -1, 1, -2, 2) 0.4 m apart along x:
+// 12 pixels of disparity per step, so camera f's image is the texture shifted by 12 f pixels.
+data::Batch textured_wall_batch(int64_t h, int64_t w) {
+  torch::manual_seed(5);
+  const auto texture = torch::avg_pool2d(torch::rand({1, 3, h + 2, w + 50}), 3, 1);  // [1,3,h,w+48]
+  data::Sample s;
+  s.frame_ids = {0, -1, 1, -2, 2};
+  s.K = torch::eye(4);
+  s.K[0][0] = 300.0, s.K[1][1] = 300.0, s.K[0][2] = (w - 1) / 2.0, s.K[1][2] = (h - 1) / 2.0;
+  for (int f : s.frame_ids) {
+    s.images.push_back(texture[0].slice(2, 24 + 12 * f, 24 + 12 * f + w).clone());
+    auto pose = torch::eye(4, torch::kFloat64);
+    pose[0][3] = 0.4 * f;  // world_from_cam
+    s.poses.push_back(pose);
+  }
+  return data::collate({s});
+}
+
+TEST(Fusion, PhotometricGateKeepsTheDepthThatExplainsTheNeighbours) {
+  const int64_t h = 24, w = 128;
+  const auto batch = textured_wall_batch(h, w);
+  const auto at = [&](double depth) { return torch::full({1, 1, h, w}, static_cast<float>(depth)); };
+  // Columns every source sees (camera +-2 shifts by 24 pixels).
+  const auto inside = [&](const torch::Tensor& t) { return t.slice(3, 28, w - 28); };
+  const auto right = reprojection_error(batch, at(10.0)), wrong = reprojection_error(batch, at(14.0));
+  EXPECT_LT(inside(right).max().item<double>(), 1e-4);  // 10 m explains every neighbour
+  EXPECT_GT(inside(wrong).min().item<double>(), 0.02);
+  auto observation = [&](double depth) {
+    Observation o;
+    o.inv_depth = at(1.0 / depth);
+    o.tau2 = at(1e-6);
+    o.valid = torch::ones({1, 1, h, w}, torch::kBool);
+    return o;
+  };
+  DepthFilterOptions fo;
+  fo.outlier_range_sigmas = 1000;
+  fo.photometric_gate = true;
+  const auto prior_std = at(0.1);
+  // The prior right: the wrong observation is not used, the right one is.
+  auto r = fuse(at(10.0), prior_std, {observation(14.0), observation(10.0)}, fo, false, &batch);
+  EXPECT_FALSE(inside(r.used[0]).any().item<bool>());
+  EXPECT_TRUE(inside(r.used[1]).all().item<bool>());
+  EXPECT_EQ(r.gated[0] + r.inliers[0], h * w);
+  EXPECT_GE(r.gated[0], h * (w - 56));
+  EXPECT_LT(inside(r.depth - 10.0).abs().max().item<double>(), 1e-3);
+  // The prior wrong: the right observation is used and corrects it.
+  r = fuse(at(14.0), prior_std, {observation(10.0)}, fo, false, &batch);
+  EXPECT_TRUE(inside(r.used[0]).all().item<bool>());
+  EXPECT_LT(inside(r.depth - 10.0).abs().max().item<double>(), 0.05);
+  // A margin larger than the wrong depth's error lets it through; off, it is not looked at.
+  fo.photometric_margin = 1.0;
+  r = fuse(at(10.0), prior_std, {observation(14.0)}, fo, false, &batch);
+  EXPECT_TRUE(r.used[0].all().item<bool>());
+  fo.photometric_margin = 0;
+  EXPECT_NE(error_of([&] { fuse(at(10.0), prior_std, {observation(14.0)}, fo, false); })
+                .find("fusion.filter.photometric_gate"),
+            std::string::npos);
+  fo.photometric_gate = false;
+  EXPECT_TRUE(fuse(at(10.0), prior_std, {observation(14.0)}, fo, false).used[0].all().item<bool>());
+  fo.photometric_margin = -0.1;
+  EXPECT_NE(error_of([&] { fo.Check(); }).find("fusion.filter.photometric_margin"), std::string::npos);
+}
+
 // Stage 1 (a few steps each) -> train_fusion -> evaluate --mode fused, on a tiny synthetic set.
 TEST(TrainFusion, TinyRunTrainsResumesAndEvaluates) {
   const auto dir = temp_dir();

@@ -84,19 +84,27 @@ struct FusionResult {
   torch::Tensor scale;        // [B] factor applied to the monocular depth (1 without alignment)
   torch::Tensor aligned;      // [B] bool: the scale came from observations (false: 1, none had any)
   std::vector<torch::Tensor> used;  // per view set: [B,1,H,W] bool, the observations the filter
-                                    // was given (consistent and inside the ratio gate)
+                                    // was given (consistent and through the gates)
   std::vector<int64_t> inliers;  // per view set: observations given to the filter over the batch
-  std::vector<int64_t> gated;    // per view set: consistent observations the ratio gate rejected
+  std::vector<int64_t> gated;    // per view set: consistent observations the ratio gate or the
+                                 // photometric gate rejected
 };
+
+// Monodepth2's per-pixel reprojection error of the target (offset 0) for `depth` [B,1,H,W]
+// (metres, > 0): photometric_error of each other frame of the batch warped into the target with
+// the depth (border padding), the minimum over those frames; [B,1,H,W]. Needs poses.
+torch::Tensor reprojection_error(const data::Batch& views, const torch::Tensor& depth, double alpha = 0.85);
 
 // Filters the monocular depth [B,1,H,W] (metres) and its inverse-depth standard deviation with
 // the observations in order. With align_scale the monocular depth (and its std) is first scaled
 // per image by median(D_mvs / D_mono) over the pixels that have an observation (images without
 // any keep scale 1). With options.max_depth_ratio = k > 0 an observation x is given to the filter
-// only where mu0 / k <= x <= k mu0 (mu0 the aligned prior's inverse depth).
+// only where mu0 / k <= x <= k mu0 (mu0 the aligned prior's inverse depth). With
+// options.photometric_gate, only where reprojection_error(views, 1/x) <= reprojection_error(views,
+// prior depth) + options.photometric_margin; views is then the batch the observations are of.
 FusionResult fuse(const torch::Tensor& mono_depth, const torch::Tensor& mono_inv_std,
                   const std::vector<Observation>& observations, const DepthFilterOptions& options,
-                  bool align_scale);
+                  bool align_scale, const data::Batch* views = nullptr);
 
 // Stacks observations into [B, 3*V, H, W] (x, tau2, valid per view set) for storage, and back.
 torch::Tensor pack_observations(const std::vector<Observation>& observations);

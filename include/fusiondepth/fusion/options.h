@@ -64,6 +64,15 @@ struct DepthFilterOptions {
   // adds to an even mixture of the prior and the posterior. Changes the reported sigma only,
   // never the depth.
   double disagreement_weight = 0.0;
+  // Photometric arbitration (not in the paper; false = off): where the prior and an observation
+  // disagree, the depth that explains the neighbouring frames better is the likelier one. Per
+  // pixel, Monodepth2's reprojection error (0.85 SSIM + 0.15 L1, the minimum over the window's
+  // frames other than t) of the prior depth and of the observation's depth; an observation whose
+  // error exceeds the prior's by more than photometric_margin is not given to the filter. Its job
+  // is the MVSNet that is wrong on static surfaces (one trained on another domain), which the
+  // consistency check passes when it is wrong consistently. Needs the frames (fuse's `views`).
+  bool photometric_gate = false;
+  double photometric_margin = 0.0;
 
   void Check() const;
 };
