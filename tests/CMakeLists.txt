@@ -29,6 +29,7 @@ add_executable(fusiondepth_tests
   fusion/fusion_test.cpp
   fusion/filter_property_test.cpp
   fusion/spread_test.cpp
+  fusion/moving_car_test.cpp
   device/device_test.cpp
 )
 target_include_directories(fusiondepth_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
