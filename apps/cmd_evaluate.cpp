@@ -136,8 +136,10 @@ Runner add_evaluate(CLI::App& app) {
                 ? fd::core::str_cat(" (", r.unaligned_frames, " frames without observations median-scaled instead)")
                 : std::string(),
             ", inlier observations per frame: ", static_cast<int64_t>(r.inliers_per_frame),
-            r.gated_per_frame > 0 ? fd::core::str_cat(" (", static_cast<int64_t>(r.gated_per_frame), " more gated by the depth ratio)")
-                                  : std::string(),
+            r.gated_per_frame > 0
+                ? fd::core::str_cat(" (", static_cast<int64_t>(r.gated_per_frame),
+                                    " more gated by the depth ratio or the photometric gate)")
+                : std::string(),
             ", refined pixels: ",
             100 * r.refined_fraction, "%, ", static_cast<int>(1000 * r.seconds_mvs), " ms MVS + ",
             static_cast<int>(1000 * r.seconds_fusion), " ms fusion per frame\n",
