@@ -55,12 +55,12 @@ fusion:
     min_consistent_views: 1
     pixel_noise: 0.125               # SVO's 1 px made tau 12x this MVSNet's true inverse-depth
                                      # error on validation sequence 01 (evaluate's filter_inputs)
-    spread_weight: 0.0               # levers not in the paper (0 / false = off), measured with
-    uncertainty_weight: 0.0          # shorter stage-1 networks in docs/results.md "Fusion levers"
-                                     # (validation 05: uncertainty 1.5 takes moving cars 0.354 ->
-                                     # 0.267; the photometric gate takes the indoor-supervised
-                                     # MVSNet's fused Abs Rel from 1.07x the DepthNet's to 0.88x);
-                                     # off until the demo's own networks are run with them
+    spread_weight: 0.0               # levers not in the paper (0 / false = off), chosen on
+    uncertainty_weight: 1.5          # validation sequence 05 with shorter stage-1 networks
+                                     # (docs/results.md "Fusion levers"): the MVSNet's own
+                                     # log-variance in tau^2 takes moving cars 0.354 -> 0.267
+                                     # (beta 0 / 1 / 1.5 / 2: fused Abs Rel 0.1252 / 0.1234 /
+                                     # 0.1238 / 0.1267); the spread (w <= 64) moved it by < 0.001
   filter:
     a0: 10.0
     b0: 10.0
@@ -83,8 +83,11 @@ fusion:
                                      # gains 0.25 (mu - mu0)^2, the even prior/posterior mixture's
                                      # spread. Sequence 01, c = 0 / 0.25 / 1 / 4: AUSE of RMSE 1.29 /
                                      # 1.11 / 1.11 / 1.14, of Abs Rel 0.041 / 0.038 / 0.040 / 0.046
-    photometric_gate: false          # see uncertainty_weight above
-    photometric_margin: 0.0
+    photometric_gate: true           # not in the paper: an observation is used only where it
+    photometric_margin: 0.0          # explains the neighbouring frames at least as well as the
+                                     # prior. Sequence 05, indoor-supervised MVSNet: fused Abs Rel
+                                     # 0.2458 -> 0.2031 (DepthNet 0.2298); self-supervised, with
+                                     # beta 1.5: 0.1238 -> 0.1246, moving cars 0.267 -> 0.258
 train:
   out_dir: runs/demo/fusion
   batch_size: 4
