@@ -63,10 +63,11 @@ fusion:
     max_relative_depth_error: 0.001
     min_consistent_views: 1
     pixel_noise: 1.0
-    spread_weight: 0.0        # off, as in the paper; levers not in the paper, measured on the
-    uncertainty_weight: 0.0   # synthetic data (docs/results.md "Fusion levers"): beta = 1.5 there
-                              # takes moving cars' fused Abs Rel 0.35 -> 0.27; choose on a KITTI
-                              # validation sequence
+    spread_weight: 0.0        # off (not in the paper): it moved no figure by more than 0.001
+    uncertainty_weight: 1.5   # not in the paper (0 = the paper's tau): the MVSNet's own
+                              # log-variance in tau^2; on the synthetic data (docs/results.md
+                              # "Fusion levers") beta = 1.5 takes moving cars' fused Abs Rel
+                              # 0.35 -> 0.27. Choose it on a KITTI validation sequence
   filter:
     a0: 10.0
     b0: 10.0
@@ -76,9 +77,11 @@ fusion:
     max_depth_ratio: 0.0             # off, as in the paper; the synthetic data uses 5 against
                                      # moving cars' consistently wrong MVS depth
     disagreement_weight: 0.0         # the filter's posterior std, as in the paper (synthetic: 0.25)
-    photometric_gate: false          # off, as in the paper; on the synthetic data it turns the
-    photometric_margin: 0.0          # indoor-supervised MVSNet (p.d.) from hurting (1.07x the
-                                     # DepthNet's Abs Rel) to helping (0.88x)
+    photometric_gate: true           # not in the paper (false = the paper's filter): an
+    photometric_margin: 0.0          # observation is used only where its depth explains the
+                                     # neighbouring frames at least as well as the prior's. On the
+                                     # synthetic data it turns an MVSNet from another domain (p.d.)
+                                     # from hurting (1.07x the DepthNet's Abs Rel) to helping (0.88x)
 train:
   out_dir: runs/kitti/fusion
   # Per process: the global batch is batch_size x processes (12 on 4 GPUs: 3 each). 5 epochs
