@@ -5,7 +5,8 @@
 # DepthNet as the filter's prior (no stage 2), for each lever setting on validation sequence 05,
 # and for the paper's setting and the chosen ones on test sequence 09; then stage 2 (train_fusion,
 # 300 steps) with the paper's setting and the chosen one for each MVSNet, on test sequence 09.
-# The levers (each off in the paper's setting):
+# The levers (each off in the paper's setting, which every row starts from: configs/synthetic/
+# fusion.yaml with the two levers the demo uses switched off, then the row's own settings):
 #   spreadW        fusion.consistency.spread_weight=W (the view sets' spread in tau^2)
 #   uncertaintyB   fusion.consistency.uncertainty_weight=B (the MVSNet's log-variance in tau^2)
 #   gateK          fusion.filter.max_depth_ratio=K (the config's ratio gate is 5)
@@ -54,13 +55,16 @@ fi
 "$bin" train_mvs --config configs/synthetic/mvs_indoor_supervised.yaml --set "data.root=$indoor" \
   --set "train.out_dir=$out/mvs_pd" --set train.num_steps=200 --set data.train_sequences=01,02 --set train.resume=true
 
+# The paper's setting: the demo's fusion config without its levers (a row's --set comes after).
+paper=(--set fusion.consistency.uncertainty_weight=0 --set fusion.filter.photometric_gate=false)
 evaluate() {  # evaluate SEQUENCE NAME MVSNET [--set KEY=VALUE ...]
   local seq="$1" name="$2" mvs="$3"; shift 3
   [ -f "$out/eval_${seq}_$name.json" ] && return 0
   "$bin" evaluate --overwrite --config configs/synthetic/fusion.yaml --set "data.root=$data" \
     --set "fusion.depth_checkpoint=$out/mono/last.pt" --set "fusion.mvs_checkpoint=$out/$mvs/last.pt" \
     --checkpoint "$out/mono/last.pt" --mode fused --set "data.test_sequences=$seq" --set eval.frame_stride=4 \
-    "$@" --label "$name, sequence $seq" --json "$out/eval_${seq}_$name.json" --out-dir "$out/eval_${seq}_$name"
+    "${paper[@]}" "$@" --label "$name, sequence $seq" --json "$out/eval_${seq}_$name.json" \
+    --out-dir "$out/eval_${seq}_$name"
 }
 evaluate 05 0 mvs
 for w in 1 4 16 64; do evaluate 05 "spread$w" mvs --set "fusion.consistency.spread_weight=$w"; done
@@ -90,7 +94,7 @@ stage2() {  # stage2 NAME MVSNET [--set KEY=VALUE ...]
   local name="$1" mvs="$2"; shift 2
   "$bin" train_fusion --config configs/synthetic/fusion.yaml --set "data.root=$data" --set "train.out_dir=$out/stage2_$name" \
     --set "fusion.depth_checkpoint=$out/mono/last.pt" --set "fusion.mvs_checkpoint=$out/$mvs/last.pt" \
-    --set train.num_steps=300 --set train.resume=true "$@"
+    --set train.num_steps=300 --set train.resume=true "${paper[@]}" "$@"
   if [ ! -f "$out/eval_09_stage2_${name}_mono.json" ]; then
     "$bin" evaluate --overwrite --config configs/synthetic/mono.yaml --set "data.root=$data" --mode mono \
       --checkpoint "$out/stage2_$name/last.pt" --label "mono after stage 2 ($name)" \
@@ -99,7 +103,8 @@ stage2() {  # stage2 NAME MVSNET [--set KEY=VALUE ...]
   if [ ! -f "$out/eval_09_stage2_$name.json" ]; then
     "$bin" evaluate --overwrite --config configs/synthetic/fusion.yaml --set "data.root=$data" \
       --set "fusion.depth_checkpoint=$out/mono/last.pt" --set "fusion.mvs_checkpoint=$out/$mvs/last.pt" \
-      --checkpoint "$out/stage2_$name/last.pt" --mode fused --set eval.frame_stride=4 "$@" \
+      --checkpoint "$out/stage2_$name/last.pt" --mode fused --set eval.frame_stride=4 \
+      "${paper[@]}" "$@" \
       --label "fused after stage 2 ($name)" --json "$out/eval_09_stage2_$name.json" --out-dir "$out/eval_09_stage2_$name"
   fi
 }
