@@ -1,7 +1,8 @@
-# Stage 2 with the paper's settings: online fusion retraining on KITTI odometry 00-08 (192x640,
-# batch 12, lr 1e-4), PoseNet for L_mono (the monocular depth is aligned to the MVS depths by the
-# per-image median ratio before the filter), the frozen self-supervised MVSNet with GT poses,
-# view sets {t-1,t+1}, {t-2,t+1}, {t-1,t+2}, {t-2,t+2}, e1 = 1 px, e2 = 0.001, a0 = b0 = 10.
+# Stage 2 with the paper's settings, and two levers that are not in the paper (marked below):
+# online fusion retraining on KITTI odometry 00-08 (192x640, batch 12, lr 1e-4), PoseNet for
+# L_mono (the monocular depth is aligned to the MVS depths by the per-image median ratio before
+# the filter), the frozen self-supervised MVSNet with GT poses, view sets {t-1,t+1}, {t-2,t+1},
+# {t-1,t+2}, {t-2,t+2}, e1 = 1 px, e2 = 0.001, a0 = b0 = 10.
 # The observation cache holds ~6 MB per training frame at 192x640 (~210 GB for 00-08): set
 # fusion.cache_observations=false to recompute them every step, as the paper's online training.
 data:
@@ -53,11 +54,12 @@ fusion:
   depth_checkpoint: runs/kitti/mono/last.pt
   mvs_checkpoint: runs/kitti/mvs/last.pt
   cache_observations: false
-  # The paper's values. Calibrate the check and the filter on a validation sequence that is not a
-  # test sequence: `evaluate --mode fused` reports what the filter was given (filter_inputs: tau and
-  # sigma0 beside the true errors, their RMS, the share outside the outlier range). On the synthetic
-  # data, the CPU-trained networks needed e2 0.05, pixel_noise 0.125, 20 sigmas and min_sigma 0.1
-  # (configs/synthetic/fusion.yaml, README "Measured"); a GPU-trained MVSNet should need less.
+  # The paper's values but for the two levers. Calibrate the check and the filter on a sequence
+  # that is not a test sequence: `evaluate --mode fused` reports what the filter was given
+  # (filter_inputs: tau and sigma0 beside the true errors, their RMS, the share outside the outlier
+  # range). On the synthetic data, the CPU-trained networks needed e2 0.05, pixel_noise 0.125,
+  # 20 sigmas and min_sigma 0.1 (configs/synthetic/fusion.yaml, docs/results.md "Measured"); a
+  # GPU-trained MVSNet should need less.
   consistency:
     max_reprojection_error: 1.0
     max_relative_depth_error: 0.001
