@@ -123,6 +123,11 @@ echo "== evaluation on test sequence 09"
   --label "mono after online fusion" --json "$out/mono_after_fusion.json" > "$out/mono_after_fusion.txt"
 "$bin" evaluate --overwrite "${fusion_pd[@]}" "${fused_eval[@]}" --mode fused --label "fused, indoor-supervised MVSNet (p.d.)" \
   --json "$out/fused_pd.json" > "$out/fused_pd.txt"
+# The indoor-supervised MVSNet at test time only: its observations fused into the stage-1 DepthNet
+# (no stage 2 with that MVSNet, whose retraining makes the DepthNet worse on validation sequence 05).
+"$bin" evaluate --overwrite "${fusion_pd[@]}" "${fused_eval[@]}" --mode fused --checkpoint "$out/mono/last.pt" \
+  --out-dir "$out/fusion_pd/eval_fused_stage1" --label "fused, indoor-supervised MVSNet, stage-1 DepthNet" \
+  --json "$out/fused_pd_stage1.json" > "$out/fused_pd_stage1.txt"
 "$bin" evaluate --overwrite --gt-dir "$gt" --constant-baseline --label "constant (median GT)" --json "$out/constant.json" \
   > "$out/constant.txt"
 "$bin" evaluate --overwrite --pred-dir "$gt" --gt-dir "$data/sequences/09/depth_velo" --label "dense GT vs velodyne GT" \
@@ -136,7 +141,8 @@ cat "$out/infer_09.txt"
 
 echo
 "$bin" report --overwrite --out "$out/report.json" mono="$out/mono.json" mvs="$out/mvs.json" fused="$out/fused.json" \
-  mono_after_fusion="$out/mono_after_fusion.json" fused_pd="$out/fused_pd.json" mvs_pd="$out/mvs_pd.json" \
+  mono_after_fusion="$out/mono_after_fusion.json" fused_pd="$out/fused_pd.json" \
+  fused_pd_stage1="$out/fused_pd_stage1.json" mvs_pd="$out/mvs_pd.json" \
   constant_baseline="$out/constant.json" dense_gt_vs_velodyne="$out/velodyne_gt.json" --meta "low_texture_grain=$grain"
 echo
 echo "each evaluation's whole report: $out/*.txt; previews: $out/{mono,mvs,fusion}/eval_*/previews/"

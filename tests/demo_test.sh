@@ -16,13 +16,14 @@ out="$work/runs/demo_quick"
 check "report.json: every row, labelled, with finite metrics, and the scene" python3 -c "
 import json, math, sys
 j = json.load(open(sys.argv[1]))
-rows = ['mono', 'mvs', 'fused', 'mono_after_fusion', 'fused_pd', 'mvs_pd', 'constant_baseline', 'dense_gt_vs_velodyne']
+rows = ['mono', 'mvs', 'fused', 'mono_after_fusion', 'fused_pd', 'fused_pd_stage1', 'mvs_pd', 'constant_baseline',
+        'dense_gt_vs_velodyne']
 ok = all(isinstance(j[r]['label'], str) and math.isfinite(j[r]['abs_rel']) and j[r]['frames'] > 0 for r in rows)
 ok = ok and j['low_texture_grain'] == 0.4 and 'ause_after' in j['fused'] and 'groups' in j['mono']
 sys.exit(not ok)" "$out/report.json"
 check "the table printed from report.json: a row per evaluation" \
   test "$(grep -cE '^(mono \(pretrained\)|MVS only|fused|mono after online fusion|constant|dense GT).* +[0-9]+\.[0-9]{3} ' \
-  "$work/demo.log")" -ge 8
+  "$work/demo.log")" -ge 9
 for stage in mono mvs mvs_pd fusion fusion_pd; do
   check "learning curve of $stage" test -s "$out/$stage/learning_curve.png"
 done
