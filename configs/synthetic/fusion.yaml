@@ -48,13 +48,14 @@ fusion:
   consistency:
     max_reprojection_error: 1.0
     max_relative_depth_error: 0.05   # paper: 0.001; the CPU-trained MVSNet agrees with itself
-                                     # to 0.1 % on only 6 % of the pixels. Validation sequence 01:
+                                     # to 0.1 % on only 6 % of the pixels. Sequence 01 (stage 1
+                                     # trains on it, stage 2 does not), e2 =
                                      # 0.005 / 0.01 / 0.02 / 0.05 / 0.1 refine 35 / 51 / 67 / 82 /
                                      # 87 % of the pixels, fused Abs Rel 0.322 (5 sigmas) / 0.290 / 0.269 /
                                      # 0.238 / 0.231, RMSE 5.45 / 5.17 / 5.16 / 5.09 / 5.15
     min_consistent_views: 1
     pixel_noise: 0.125               # SVO's 1 px made tau 12x this MVSNet's true inverse-depth
-                                     # error on validation sequence 01 (evaluate's filter_inputs)
+                                     # error on sequence 01 (evaluate's filter_inputs)
     spread_weight: 0.0               # levers not in the paper (0 / false = off), chosen on
     uncertainty_weight: 1.5          # validation sequence 05 with shorter stage-1 networks
                                      # (docs/results.md "Fusion levers"): the MVSNet's own

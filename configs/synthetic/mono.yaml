@@ -1,6 +1,7 @@
 # Stage 1 (monocular) on the synthetic driving dataset, sized for a 2-core CPU.
 # Ground-truth poses (metric depth, no median scaling): self-supervised PoseNet training needs far
-# more images than a CPU run sees (REFERENCE.md); model.pose.source=posenet is the Monodepth2 setup.
+# more images than a CPU run sees (Monodepth2 trains on ~40k KITTI frames); model.pose.source=posenet is
+# the Monodepth2 setup.
 data:
   root: data/synthetic_grain0.4   # the demo's scene (make_synthetic --low-texture-grain 0.4)
   height: 96
