@@ -21,10 +21,7 @@ void check_fused_options(const FusedEvalOptions& o) {
   o.mvs.Check();
   o.fusion.Check();
   o.eval.Check();
-  FD_CHECK_ARG(o.depth.uncertainty, "the fusion needs the DepthNet's uncertainty head (model.depth.uncertainty: true)");
-  FD_CHECK_ARG(o.fusion.consistency.uncertainty_weight == 0 || o.mvs.uncertainty,
-               "fusion.consistency.uncertainty_weight needs the MVSNet's uncertainty head "
-               "(model.mvs.uncertainty: true)");
+  o.fusion.CheckHeads(o.depth.uncertainty, o.mvs.uncertainty);
   std::set<int> ids(o.data.frame_ids.begin(), o.data.frame_ids.end());
   for (int f : o.fusion.offsets()) {
     FD_CHECK_ARG(ids.count(f), "data.frame_ids must contain frame offset ", f, " of fusion.view_sets");

@@ -58,6 +58,13 @@ void FusionOptions::Check() const {
   FD_CHECK_ARG(nll_weight >= 0 && std::isfinite(nll_weight), "fusion.nll_weight must be >= 0, got ", nll_weight);
 }
 
+void FusionOptions::CheckHeads(bool depth_uncertainty, bool mvs_uncertainty) const {
+  FD_CHECK_ARG(depth_uncertainty, "the fusion needs the DepthNet's uncertainty head (model.depth.uncertainty: true)");
+  FD_CHECK_ARG(consistency.uncertainty_weight == 0 || mvs_uncertainty,
+               "fusion.consistency.uncertainty_weight needs the MVSNet's uncertainty head "
+               "(model.mvs.uncertainty: true)");
+}
+
 std::vector<int> FusionOptions::offsets() const {
   std::set<int> all;
   for (const auto& set : view_sets) all.insert(set.begin(), set.end());

@@ -38,10 +38,7 @@ void FusionTrainerOptions::Check() const {
   train.Check();
   FD_CHECK_ARG(train.autocast == "none", "train.autocast is supported by train_mono and train_mvs only so far, got '",
                train.autocast, "' for train_fusion");
-  FD_CHECK_ARG(depth.uncertainty, "train_fusion needs the DepthNet's uncertainty head (model.depth.uncertainty: true)");
-  FD_CHECK_ARG(fusion.consistency.uncertainty_weight == 0 || mvs.uncertainty,
-               "fusion.consistency.uncertainty_weight needs the MVSNet's uncertainty head "
-               "(model.mvs.uncertainty: true)");
+  fusion.CheckHeads(depth.uncertainty, mvs.uncertainty);
   FD_CHECK_ARG(!mono_frame_ids.empty(), "train_fusion needs at least one L_mono source frame");
   std::set<int> ids(data.frame_ids.begin(), data.frame_ids.end());
   FD_CHECK_ARG(!data.frame_ids.empty() && data.frame_ids[0] == 0, "data.frame_ids must start with 0");

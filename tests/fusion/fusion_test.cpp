@@ -514,6 +514,15 @@ TEST(Fusion, DepthRatioGateKeepsThePriorWhereTheObservationIsFarOff) {
   EXPECT_NE(error_of([&] { fo.Check(); }).find("must be 0 (off) or > 1"), std::string::npos);
 }
 
+TEST(Fusion, CheckHeadsNamesTheModelHeadTheOptionsNeed) {
+  FusionOptions opts;
+  EXPECT_NE(error_of([&] { opts.CheckHeads(false, true); }).find("model.depth.uncertainty"), std::string::npos);
+  EXPECT_EQ(error_of([&] { opts.CheckHeads(true, false); }), "");
+  opts.consistency.uncertainty_weight = 1.5;
+  EXPECT_NE(error_of([&] { opts.CheckHeads(true, false); }).find("model.mvs.uncertainty"), std::string::npos);
+  EXPECT_EQ(error_of([&] { opts.CheckHeads(true, true); }), "");
+}
+
 // A textured wall 10 m ahead seen by five cameras (frames 0, -1, 1, -2, 2) 0.4 m apart along x:
 // 12 pixels of disparity per step, so camera f's image is the texture shifted by 12 f pixels.
 data::Batch textured_wall_batch(int64_t h, int64_t w) {

@@ -107,6 +107,9 @@ struct FusionOptions {
   bool cache_observations = true;
 
   void Check() const;
+  // The model heads these options need, for the programs that run the fusion (the DepthNet's
+  // uncertainty head always; the MVSNet's with consistency.uncertainty_weight > 0).
+  void CheckHeads(bool depth_uncertainty, bool mvs_uncertainty) const;
   // Every frame offset the view sets use (sorted, without 0).
   std::vector<int> offsets() const;
 };
