@@ -216,6 +216,8 @@ void visit(V& v, Config& c, fusion::FusionOptions& o) {
   v.field("mvs_batch", o.mvs_batch,
           "most MVSNet runs per forward (one run: one reference view with its sources)");
   v.field("nll_weight", o.nll_weight, "train_fusion: weight of the NLL term (eq. 11)");
+  v.field("nll_max_depth_ratio", o.nll_max_depth_ratio,
+          "train_fusion: NLL skips pixels whose fused depth is off the prior's by over this factor (0 = off)");
   v.field("training_prior", o.training_prior,
           "train_fusion: filter prior: pretrained (frozen stage-1 DepthNet) or online (trained net)");
   v.field("depth_checkpoint", o.depth_checkpoint,

@@ -293,6 +293,15 @@ FusionResult fuse(const torch::Tensor& mono_depth, const torch::Tensor& mono_inv
   return r;
 }
 
+torch::Tensor nll_mask(const FusionResult& fused, double max_depth_ratio) {
+  FD_CHECK_ARG(fused.refined.defined(), "nll_mask: the fusion result has no refined mask");
+  FD_CHECK_ARG(max_depth_ratio == 0 || max_depth_ratio > 1, "nll_mask: max_depth_ratio must be 0 (off) or > 1, got ",
+               max_depth_ratio);
+  if (max_depth_ratio == 0) return fused.refined;
+  const auto ratio = fused.depth / fused.prior_depth;
+  return fused.refined & (ratio <= max_depth_ratio) & (ratio >= 1.0 / max_depth_ratio);
+}
+
 torch::Tensor pack_observations(const std::vector<Observation>& observations) {
   std::vector<torch::Tensor> parts;
   for (const auto& o : observations) {

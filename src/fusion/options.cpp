@@ -56,6 +56,8 @@ void FusionOptions::Check() const {
   FD_CHECK_ARG(training_prior == "pretrained" || training_prior == "online",
                "fusion.training_prior must be pretrained or online, got '", training_prior, "'");
   FD_CHECK_ARG(nll_weight >= 0 && std::isfinite(nll_weight), "fusion.nll_weight must be >= 0, got ", nll_weight);
+  FD_CHECK_ARG(nll_max_depth_ratio == 0 || (nll_max_depth_ratio > 1 && std::isfinite(nll_max_depth_ratio)),
+               "fusion.nll_max_depth_ratio must be 0 (off) or > 1, got ", nll_max_depth_ratio);
 }
 
 void FusionOptions::CheckHeads(bool depth_uncertainty, bool mvs_uncertainty) const {

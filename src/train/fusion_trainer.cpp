@@ -245,7 +245,7 @@ TrainResult train_fusion(const FusionTrainerOptions& o) {
   loop.rng = &rng;
   loop.device = device;
   loop.config_yaml = o.config_yaml;
-  loop.metric_names = {"reprojection", "automask", "nll", "refined", "inliers"};
+  loop.metric_names = {"reprojection", "automask", "nll", "refined", "inliers", "learned"};
   loop.step = [&](const data::Batch& batch, bool training) {
     // Observations of the un-augmented frames (the MVSNet is frozen); flipped with the sample.
     auto packed = store.get(batch);
@@ -285,16 +285,18 @@ TrainResult train_fusion(const FusionTrainerOptions& o) {
     // Target inverse depth in the network's own scale (the filter ran in the MVS scale).
     const auto target = (fused.state.mu * fused.scale.view({-1, 1, 1, 1})).detach();
     const double refined = fused.refined.to(torch::kFloat64).mean().item<double>();
+    const auto learned = fusion::nll_mask(fused, o.fusion.nll_max_depth_ratio);
     std::vector<torch::Tensor> inv_depth;
     for (const auto& disp : out.disp) inv_depth.push_back(nets::disp_to_inv_depth(disp, o.depth.min_depth, o.depth.max_depth));
-    const auto nll = losses::fused_depth_nll(target, fused.refined, inv_depth, out.log_var);
+    const auto nll = losses::fused_depth_nll(target, learned, inv_depth, out.log_var);
     StepOutput step;
     step.loss = mono.total + o.fusion.nll_weight * nll;
     int64_t inliers = 0;
     for (auto n : fused.inliers) inliers += n;
     step.metrics = {mono.reprojection.empty() ? 0.0 : mono.reprojection[0].item<double>(), mono.automask_fraction,
                     nll.item<double>(), refined,
-                    static_cast<double>(inliers) / static_cast<double>(std::max<int64_t>(1, b.size()))};
+                    static_cast<double>(inliers) / static_cast<double>(std::max<int64_t>(1, b.size())),
+                    learned.to(torch::kFloat64).mean().item<double>()};
     return step;
   };
   return run_training(loop);

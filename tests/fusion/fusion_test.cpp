@@ -454,6 +454,17 @@ TEST(Fusion, AlignsScaleAndRefinesTowardsObservations) {
   EXPECT_TRUE(back[0].inv_depth.equal(o.inv_depth));
 }
 
+// One row of valid observations per depth (metres), w pixels wide, each with variance tau2.
+Observation rows_of_observations(const std::vector<double>& depths, int64_t w, double tau2) {
+  const int64_t h = static_cast<int64_t>(depths.size());
+  Observation o;
+  o.inv_depth = torch::empty({1, 1, h, w});
+  for (int64_t i = 0; i < h; ++i) o.inv_depth[0][0][i].fill_(1.0 / depths[static_cast<size_t>(i)]);
+  o.tau2 = torch::full_like(o.inv_depth, tau2);
+  o.valid = torch::ones_like(o.inv_depth, torch::kBool);
+  return o;
+}
+
 TEST(Fusion, DepthRatioGateKeepsThePriorWhereTheObservationIsFarOff) {
   // Prior 10 m everywhere; one row of observations per depth. With k = 3 the gate passes depths
   // in [10/3, 30] m: 10, 25 and 3.5 m pass; 40 and 3 m (and 100 m) do not.
@@ -461,11 +472,7 @@ TEST(Fusion, DepthRatioGateKeepsThePriorWhereTheObservationIsFarOff) {
   const std::vector<bool> pass = {true, true, true, false, false, false};
   const int64_t h = static_cast<int64_t>(depths.size()), w = 4;
   const auto prior = torch::full({1, 1, h, w}, 10.0f);
-  Observation o;
-  o.inv_depth = torch::empty_like(prior);
-  for (int64_t i = 0; i < h; ++i) o.inv_depth[0][0][i].fill_(1.0 / depths[static_cast<size_t>(i)]);
-  o.tau2 = torch::full_like(prior, 1e-6);
-  o.valid = torch::ones_like(prior, torch::kBool);
+  auto o = rows_of_observations(depths, w, 1e-6);
   o.valid[0][0][0][0] = false;  // one inconsistent observation stays unused either way
   DepthFilterOptions fo;
   fo.outlier_range_sigmas = 1000;  // so that the uniform term alone would take every observation
@@ -521,6 +528,38 @@ TEST(Fusion, CheckHeadsNamesTheModelHeadTheOptionsNeed) {
   opts.consistency.uncertainty_weight = 1.5;
   EXPECT_NE(error_of([&] { opts.CheckHeads(true, false); }).find("model.mvs.uncertainty"), std::string::npos);
   EXPECT_EQ(error_of([&] { opts.CheckHeads(true, true); }), "");
+}
+
+TEST(Fusion, NllMaskLeavesOutThePixelsWhereFusedAndPriorDepthDisagree) {
+  // Prior 10 m; one row of exact observations per depth, the last row without any. With k = 1.5
+  // the NLL learns fused depths in [10/1.5, 15] m: 10, 14 and 7 m; not 16 and 6.5 m, nor the
+  // unrefined row.
+  const std::vector<double> depths = {10.0, 14.0, 16.0, 6.5, 7.0, 10.0};
+  const std::vector<bool> learned = {true, true, false, false, true, false};
+  const int64_t h = static_cast<int64_t>(depths.size()), w = 3;
+  const auto prior = torch::full({1, 1, h, w}, 10.0f);
+  auto o = rows_of_observations(depths, w, 1e-8);
+  o.valid[0][0][h - 1].fill_(false);
+  DepthFilterOptions fo;
+  fo.outlier_range_sigmas = 1000;
+  const auto fused = fuse(prior, torch::full_like(prior, 0.1), {o}, fo, /*align_scale=*/false);
+  ASSERT_TRUE(fused.refined[0][0].slice(0, 0, h - 1).all().item<bool>());
+  const auto mask = nll_mask(fused, 1.5);
+  ASSERT_EQ(mask.sizes(), prior.sizes());
+  for (int64_t i = 0; i < h; ++i) {
+    const bool want = learned[static_cast<size_t>(i)];
+    const double depth = depths[static_cast<size_t>(i)];
+    EXPECT_EQ(mask[0][0][i].all().item<bool>(), want) << "depth " << depth;
+    EXPECT_EQ(mask[0][0][i].any().item<bool>(), want) << "depth " << depth;
+  }
+  // Off: every refined pixel.
+  EXPECT_TRUE(nll_mask(fused, 0).equal(fused.refined));
+  EXPECT_NE(error_of([&] { nll_mask(fused, 1.0); }).find("max_depth_ratio"), std::string::npos);
+  FusionOptions opts;
+  opts.nll_max_depth_ratio = 0.8;
+  EXPECT_NE(error_of([&] { opts.Check(); }).find("fusion.nll_max_depth_ratio"), std::string::npos);
+  opts.nll_max_depth_ratio = 1.5;
+  EXPECT_EQ(error_of([&] { opts.Check(); }), "");
 }
 
 // A textured wall 10 m ahead seen by five cameras (frames 0, -1, 1, -2, 2) 0.4 m apart along x:

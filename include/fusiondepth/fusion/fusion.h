@@ -106,6 +106,12 @@ FusionResult fuse(const torch::Tensor& mono_depth, const torch::Tensor& mono_inv
                   const std::vector<Observation>& observations, const DepthFilterOptions& options,
                   bool align_scale, const data::Batch* views = nullptr);
 
+// The pixels stage 2's NLL learns the fused depth on ([B,1,H,W] bool): those the filter refined
+// and, with max_depth_ratio = k > 0, whose fused depth lies within a factor k of the (aligned)
+// prior depth either way: prior_depth / k <= depth <= k prior_depth (FusionOptions::
+// nll_max_depth_ratio).
+torch::Tensor nll_mask(const FusionResult& fused, double max_depth_ratio);
+
 // Stacks observations into [B, 3*V, H, W] (x, tau2, valid per view set) for storage, and back.
 torch::Tensor pack_observations(const std::vector<Observation>& observations);
 std::vector<Observation> unpack_observations(const torch::Tensor& packed);

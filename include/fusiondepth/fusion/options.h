@@ -91,6 +91,13 @@ struct FusionOptions {
   int mvs_batch = 12;
   // train_fusion: weight of the NLL term (paper eq. 11: 1).
   double nll_weight = 1.0;
+  // train_fusion: disagreement mask of the NLL (not in the paper; 0 = off, else > 1): a refined
+  // pixel whose fused depth differs from the filter's prior depth by more than this factor, either
+  // way, is left out of the NLL (L_mono still trains it). ManyDepth's consistency mask between
+  // the monocular and the multi-view depth: where the two disagree by far, the multi-view depth is
+  // the likelier one to be wrong (moving objects the consistency check and the gates let
+  // through), and stage 2 should not learn it.
+  double nll_max_depth_ratio = 0.0;
   // train_fusion: where the filter's prior (mu0, sigma0) comes from. "pretrained": the stage-1
   // DepthNet, frozen, so the fused target D^r of a frame stays fixed while the network learns;
   // "online": the network being trained (its own depth and uncertainty). With "online" the

@@ -6,7 +6,8 @@
 //   L_total = L_mono + w * mean_refined(|1/D^r - 1/D_t| / sigma_t + log sigma_t)
 // where 1/D_t and sigma_t are its inverse depth and the standard deviation of its uncertainty
 // head (every scale, upsampled to full resolution as L_mono), over the pixels the filter refined
-// (at least one inlier observation). This is where the uncertainty head learns.
+// (at least one inlier observation) and, with fusion.nll_max_depth_ratio, whose fused depth stays
+// within that factor of the prior's (fusion::nll_mask). This is where the uncertainty head learns.
 #pragma once
 
 #include <string>
