@@ -5,7 +5,8 @@
 # train_* that shrink the run (data root, image size, steps), and the fixed port 29500 of a hand
 # launch becomes a free one. Blocks run elsewhere are named here: docs/kitti.md
 # (cli.kitti_dry_run), scripts/demo.sh --quick (cli.demo_quick), scripts/test.sh (CI itself), the
-# lever measurement scripts/levers.sh (an hour of training: not run), the
+# lever measurements scripts/levers.sh and scripts/stage2_levers.sh (an hour of training each:
+# not run), the
 # torchrun and mpirun launches (dist.data_parallel, through scripts/ddp_example.sh), and the
 # Ubuntu/pip build of docs/library.md, which needs another system (not run).
 #   doc_commands_test.sh FUSIONDEPTH_BINARY WORK_DIR SOURCE_DIR
@@ -71,6 +72,7 @@ while IFS=$'\t' read -r file block command; do
     *\|scripts/demo.sh) where="not run: the two-hour main job (its --quick form is cli.demo_quick)" ;;
     *\|scripts/test.sh) where="CI" ;;
     *\|scripts/levers.sh) where="not run: about an hour of training (docs/results.md's lever table)" ;;
+    *\|scripts/stage2_levers.sh*) where="not run: stage 2 from the demo's networks (docs/results.md)" ;;
     *torchrun\ *|*mpirun\ *) where="dist.data_parallel (scripts/ddp_example.sh --launch torchrun/mpirun)" ;;
     docs/library.md\|*) where="not run: the Ubuntu/pip build needs another system" ;;
     README.md\|fusiondepth\ *kitti_odometry*) where="cli.kitti_dry_run (the README's KITTI commands are docs/kitti.md's)" ;;
