@@ -6,7 +6,7 @@
 # and for the paper's setting and the chosen ones on test sequence 09; then stage 2 (train_fusion,
 # 300 steps) with the paper's setting and the chosen one for each MVSNet, on test sequence 09.
 # The levers (each off in the paper's setting, which every row starts from: configs/synthetic/
-# fusion.yaml with the two levers the demo uses switched off, then the row's own settings):
+# fusion.yaml with the three levers the demo uses switched off, then the row's own settings):
 #   spreadW        fusion.consistency.spread_weight=W (the view sets' spread in tau^2)
 #   uncertaintyB   fusion.consistency.uncertainty_weight=B (the MVSNet's log-variance in tau^2)
 #   gateK          fusion.filter.max_depth_ratio=K (the config's ratio gate is 5)
@@ -56,7 +56,8 @@ fi
   --set "train.out_dir=$out/mvs_pd" --set train.num_steps=200 --set data.train_sequences=01,02 --set train.resume=true
 
 # The paper's setting: the demo's fusion config without its levers (a row's --set comes after).
-paper=(--set fusion.consistency.uncertainty_weight=0 --set fusion.filter.photometric_gate=false)
+paper=(--set fusion.consistency.uncertainty_weight=0 --set fusion.filter.photometric_gate=false
+       --set fusion.nll_max_depth_ratio=0)
 evaluate() {  # evaluate SEQUENCE NAME MVSNET [--set KEY=VALUE ...]
   local seq="$1" name="$2" mvs="$3"; shift 3
   [ -f "$out/eval_${seq}_$name.json" ] && return 0

@@ -1,4 +1,4 @@
-# Stage 2 with the paper's settings, and two levers that are not in the paper (marked below):
+# Stage 2 with the paper's settings, and three levers that are not in the paper (marked below):
 # online fusion retraining on KITTI odometry 00-08 (192x640, batch 12, lr 1e-4), PoseNet for
 # L_mono (the monocular depth is aligned to the MVS depths by the per-image median ratio before
 # the filter), the frozen self-supervised MVSNet with GT poses, view sets {t-1,t+1}, {t-2,t+1},
@@ -50,11 +50,15 @@ fusion:
   align_scale: auto
   mvs_batch: 12
   nll_weight: 1.0
+  nll_max_depth_ratio: 2.0     # not in the paper (0 = the paper's eq. 11): the NLL leaves out the
+                               # pixels whose fused depth is over 2x off the prior's; on the
+                               # synthetic data stage 2 then learns less of the moving cars'
+                               # wrong depth (docs/results.md "Stage 2's NLL mask")
   training_prior: pretrained   # the frozen stage-1 DepthNet is the filter prior (online: collapses)
   depth_checkpoint: runs/kitti/mono/last.pt
   mvs_checkpoint: runs/kitti/mvs/last.pt
   cache_observations: false
-  # The paper's values but for the two levers. Calibrate the check and the filter on a sequence
+  # The paper's values but for the three levers. Calibrate the check and the filter on a sequence
   # that is not a test sequence: `evaluate --mode fused` reports what the filter was given
   # (filter_inputs: tau and sigma0 beside the true errors, their RMS, the share outside the outlier
   # range). On the synthetic data, the CPU-trained networks needed e2 0.05, pixel_noise 0.125,

@@ -41,6 +41,12 @@ fusion:
   align_scale: auto          # on for PoseNet depth (up to scale), off with GT poses
   mvs_batch: 12
   nll_weight: 1.0
+  nll_max_depth_ratio: 2.0     # not in the paper (0 = off): stage 2's NLL leaves out the pixels
+                               # whose fused depth is over 2x off the prior's (the moving cars'
+                               # wrong depth). Validation sequence 05, the demo's networks, k =
+                               # 0 / 1.25 / 1.5 / 2: stage-2 DepthNet 0.1365 / 0.1392 / 0.1379 /
+                               # 0.1361, its moving cars 0.274 / 0.248 / 0.253 / 0.239 (stage 1:
+                               # 0.1489, 0.280); fused 0.0734 / 0.0763 / 0.0741 / 0.0723
   training_prior: pretrained   # the frozen stage-1 DepthNet is the filter prior (online: collapses)
   depth_checkpoint: runs/demo/mono/last.pt
   mvs_checkpoint: runs/demo/mvs/last.pt
