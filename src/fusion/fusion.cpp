@@ -33,6 +33,12 @@ std::vector<MvsRun> set_runs(const std::vector<int>& set) {
   return runs;
 }
 
+// Where a and b (both positive: depths or inverse depths) are within a factor k of each other,
+// either way: b / k <= a <= k b.
+torch::Tensor within_factor(const torch::Tensor& a, const torch::Tensor& b, double k) {
+  return (a * k >= b) & (a <= b * k);
+}
+
 }  // namespace
 
 MvsRun make_run(int ref, std::vector<int> sources) {
@@ -274,7 +280,7 @@ FusionResult fuse(const torch::Tensor& mono_depth, const torch::Tensor& mono_inv
   if (options.photometric_gate) prior_error = reprojection_error(*views, r.prior_depth);
   for (const auto& o : observations) {
     auto used = o.valid;
-    if (k > 0) used = used & (o.inv_depth * k >= mu0) & (o.inv_depth <= mu0 * k);
+    if (k > 0) used = used & within_factor(o.inv_depth, mu0, k);
     if (options.photometric_gate) {
       const auto depth = torch::where(used, 1.0 / o.inv_depth.clamp_min(options.min_inv_depth), r.prior_depth);
       used = used & (reprojection_error(*views, depth) <= prior_error + options.photometric_margin);
@@ -298,8 +304,7 @@ torch::Tensor nll_mask(const FusionResult& fused, double max_depth_ratio) {
   FD_CHECK_ARG(max_depth_ratio == 0 || max_depth_ratio > 1, "nll_mask: max_depth_ratio must be 0 (off) or > 1, got ",
                max_depth_ratio);
   if (max_depth_ratio == 0) return fused.refined;
-  const auto ratio = fused.depth / fused.prior_depth;
-  return fused.refined & (ratio <= max_depth_ratio) & (ratio >= 1.0 / max_depth_ratio);
+  return fused.refined & within_factor(fused.depth, fused.prior_depth, max_depth_ratio);
 }
 
 torch::Tensor pack_observations(const std::vector<Observation>& observations) {
