@@ -201,6 +201,8 @@ void visit(V& v, fusion::DepthFilterOptions& o) {
           "gate (not in paper): skip observations off the prior depth by over this factor (0 = off)");
   v.field("disagreement_weight", o.disagreement_weight,
           "weight c of (mu - mu0)^2 added to the reported variance (not in the paper; 0 = off)");
+  v.field("reported_sigma", o.reported_sigma,
+          "reported variance: filter (posterior) or gaussian (unfloored sigma0 with the taken taus; not in paper)");
   v.field("photometric_gate", o.photometric_gate,
           "skip observations whose reprojection error exceeds the prior depth's (not in the paper)");
   v.field("photometric_margin", o.photometric_margin,

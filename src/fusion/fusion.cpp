@@ -276,6 +276,9 @@ FusionResult fuse(const torch::Tensor& mono_depth, const torch::Tensor& mono_inv
   r.num_updates = torch::zeros_like(mono_depth, mono_depth.options().dtype(torch::kLong));
   const double k = options.max_depth_ratio;
   const auto mu0 = r.state.mu.clone();  // the prior: the gate's and the disagreement's reference
+  const bool gaussian = options.reported_sigma == "gaussian";
+  torch::Tensor precision;  // "gaussian": 1 / sigma0^2 (unfloored) + the taken observations' 1 / tau^2
+  if (gaussian) precision = 1.0 / r.prior_sigma.square().clamp_min(1e-24);
   torch::Tensor prior_error;
   if (options.photometric_gate) prior_error = reprojection_error(*views, r.prior_depth);
   for (const auto& o : observations) {
@@ -286,6 +289,7 @@ FusionResult fuse(const torch::Tensor& mono_depth, const torch::Tensor& mono_inv
       used = used & (reprojection_error(*views, depth) <= prior_error + options.photometric_margin);
     }
     const auto updated = update_depth_filter_masked(r.state, o.inv_depth, o.tau2, used);
+    if (gaussian) precision = precision + torch::where(updated, 1.0 / o.tau2, torch::zeros_like(o.tau2));
     r.num_updates = r.num_updates + updated.to(torch::kLong);
     const int64_t n = used.sum().item<int64_t>();
     r.inliers.push_back(n);
@@ -295,7 +299,8 @@ FusionResult fuse(const torch::Tensor& mono_depth, const torch::Tensor& mono_inv
   r.refined = r.num_updates > 0;
   r.depth = 1.0 / r.state.mu.clamp_min(options.min_inv_depth);
   const double c = options.disagreement_weight;
-  r.sigma = c > 0 ? (r.state.sigma2 + c * (r.state.mu - mu0).square()).sqrt() : r.state.sigma2.sqrt();
+  const auto variance = gaussian ? (1.0 / precision).to(r.state.sigma2.dtype()) : r.state.sigma2;
+  r.sigma = c > 0 ? (variance + c * (r.state.mu - mu0).square()).sqrt() : variance.sqrt();
   return r;
 }
 

@@ -33,6 +33,8 @@ void DepthFilterOptions::Check() const {
                "fusion.filter.max_depth_ratio must be 0 (off) or > 1, got ", max_depth_ratio);
   FD_CHECK_ARG(disagreement_weight >= 0 && std::isfinite(disagreement_weight),
                "fusion.filter.disagreement_weight must be >= 0, got ", disagreement_weight);
+  FD_CHECK_ARG(reported_sigma == "filter" || reported_sigma == "gaussian",
+               "fusion.filter.reported_sigma must be filter or gaussian, got '", reported_sigma, "'");
   FD_CHECK_ARG(photometric_margin >= 0 && std::isfinite(photometric_margin),
                "fusion.filter.photometric_margin must be >= 0, got ", photometric_margin);
 }

@@ -521,6 +521,45 @@ TEST(Fusion, DepthRatioGateKeepsThePriorWhereTheObservationIsFarOff) {
   EXPECT_NE(error_of([&] { fo.Check(); }).find("must be 0 (off) or > 1"), std::string::npos);
 }
 
+TEST(Fusion, GaussianReportedSigmaKeepsTheDepthNetsUnflooredSigma) {
+  // Prior 10 m with sigma0 0.002 / 0.004 (1/m) per row, both below the 0.1 floor; rows 2-3 have two
+  // observations at 12 m with tau^2 = 1e-5 each, rows 0-1 none.
+  const std::vector<double> depths = {12.0, 12.0, 12.0, 12.0};
+  const std::vector<double> sigma0 = {0.002, 0.004, 0.002, 0.004};
+  const int64_t h = 4, w = 3;
+  const auto prior = torch::full({1, 1, h, w}, 10.0f);
+  const auto prior_std = torch::tensor(sigma0).to(torch::kFloat32).view({1, 1, h, 1}).expand({1, 1, h, w}).contiguous();
+  auto o = rows_of_observations(depths, w, 1e-5);
+  o.valid.slice(2, 0, 2).fill_(false);
+  DepthFilterOptions fo;
+  fo.min_sigma = 0.1;
+  const auto filter = fuse(prior, prior_std, {o, o}, fo, /*align_scale=*/false);
+  fo.reported_sigma = "gaussian";
+  const auto gaussian = fuse(prior, prior_std, {o, o}, fo, /*align_scale=*/false);
+  EXPECT_TRUE(gaussian.depth.equal(filter.depth));
+  EXPECT_TRUE(gaussian.refined.equal(filter.refined));
+  for (int64_t i = 0; i < h; ++i) {
+    const double s0 = sigma0[static_cast<size_t>(i)];
+    const auto got = gaussian.sigma[0][0][i];
+    if (i < 2) {
+      // Unobserved: the filter reports the floor for both rows, "gaussian" the DepthNet's sigma0.
+      EXPECT_TRUE(filter.sigma[0][0][i].allclose(torch::full_like(got, 0.1))) << "row " << i;
+      EXPECT_TRUE(got.allclose(torch::full_like(got, s0), 1e-6, 1e-9)) << "row " << i;
+    } else {
+      EXPECT_TRUE(filter.refined[0][0][i].all().item<bool>()) << "row " << i;
+      const double expected = 1.0 / std::sqrt(1.0 / (s0 * s0) + 2.0 / 1e-5);  // 0.00149 and 0.00195
+      EXPECT_TRUE(got.allclose(torch::full_like(got, expected), 1e-5, 1e-9)) << "row " << i;
+    }
+  }
+  // With the disagreement term: sigma^2 + c (mu - mu0)^2 on top of the Gaussian variance.
+  fo.disagreement_weight = 0.25;
+  const auto hedged = fuse(prior, prior_std, {o, o}, fo, /*align_scale=*/false);
+  const auto expected = (gaussian.sigma.square() + 0.25 * (1.0 / gaussian.depth - 0.1).square()).sqrt();
+  EXPECT_TRUE(hedged.sigma.allclose(expected, 1e-5, 1e-9));
+  fo.reported_sigma = "floored";
+  EXPECT_NE(error_of([&] { fo.Check(); }).find("fusion.filter.reported_sigma"), std::string::npos);
+}
+
 TEST(Fusion, CheckHeadsNamesTheModelHeadTheOptionsNeed) {
   FusionOptions opts;
   EXPECT_NE(error_of([&] { opts.CheckHeads(false, true); }).find("model.depth.uncertainty"), std::string::npos);

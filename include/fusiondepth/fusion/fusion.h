@@ -75,8 +75,9 @@ std::vector<Observation> mvs_observations(nets::CascadeMvsNetImpl& net, const da
 struct FusionResult {
   DepthFilterState state;
   torch::Tensor depth;        // [B,1,H,W] refined depth 1/mu (metres)
-  torch::Tensor sigma;        // [B,1,H,W] refined inverse-depth standard deviation sqrt(sigma2),
-                              // plus the disagreement term of options.disagreement_weight
+  torch::Tensor sigma;        // [B,1,H,W] refined inverse-depth standard deviation: sqrt(sigma2)
+                              // (or the Gaussian one of options.reported_sigma), plus the
+                              // disagreement term of options.disagreement_weight
   torch::Tensor prior_depth;  // [B,1,H,W] the (scale-aligned) monocular depth the filter started from
   torch::Tensor prior_sigma;  // [B,1,H,W] its inverse-depth standard deviation
   torch::Tensor num_updates;  // [B,1,H,W] int64: observations the filter took

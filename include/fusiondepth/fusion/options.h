@@ -64,6 +64,14 @@ struct DepthFilterOptions {
   // adds to an even mixture of the prior and the posterior. Changes the reported sigma only,
   // never the depth.
   double disagreement_weight = 0.0;
+  // Which variance the reported uncertainty starts from (before the disagreement term): "filter"
+  // (the paper: the filter's posterior sigma^2) or "gaussian" (not in the paper): the Gaussian
+  // posterior of the DepthNet's own sigma0, before min_sigma floors it, and the tau^2 of every
+  // observation the filter took, 1 / (1 / sigma0^2 + sum 1 / tau^2). The floor keeps a
+  // confident-but-wrong DepthNet from vetoing the MVSNet, but where it binds it replaces the
+  // DepthNet's ranking of its own pixels by depth alone; "gaussian" keeps that ranking for the
+  // pixels no observation reached. Changes the reported sigma only, never the depth.
+  std::string reported_sigma = "filter";
   // Photometric arbitration (not in the paper; false = off): where the prior and an observation
   // disagree, the depth that explains the neighbouring frames better is the likelier one. Per
   // pixel, Monodepth2's reprojection error (0.85 SSIM + 0.15 L1, the minimum over the window's
