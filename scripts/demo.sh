@@ -99,6 +99,11 @@ fusion_pd=(--config configs/synthetic/fusion.yaml --set "data.root=$data" --set 
            --set "fusion.depth_checkpoint=$out/mono/last.pt" --set "fusion.mvs_checkpoint=$out/mvs_pd/last.pt"
            --set "train.num_steps=$fusion_steps" "${extra[@]}")
 
+# The indoor-supervised MVSNet's fused depth reports the Gaussian sigma (docs/results.md "The
+# reported uncertainty": it ranks that fusion's errors better on validation sequence 05, and the
+# self-supervised one's worse). It changes the reported uncertainty only, never the depth.
+pd_sigma=(--set fusion.filter.reported_sigma=gaussian)
+
 stage() {  # stage NAME COMMAND...
   local name="$1"; shift
   echo "== $name"
@@ -121,11 +126,13 @@ echo "== evaluation on test sequence 09"
 "$bin" evaluate --overwrite "${fusion[@]}" "${fused_eval[@]}" --mode fused --label "fused" --json "$out/fused.json" > "$out/fused.txt"
 "$bin" evaluate --overwrite "${mono[@]}" --mode mono --checkpoint "$out/fusion/last.pt" --out-dir "$out/fusion/eval_mono" \
   --label "mono after online fusion" --json "$out/mono_after_fusion.json" > "$out/mono_after_fusion.txt"
-"$bin" evaluate --overwrite "${fusion_pd[@]}" "${fused_eval[@]}" --mode fused --label "fused, indoor-supervised MVSNet (p.d.)" \
+"$bin" evaluate --overwrite "${fusion_pd[@]}" "${fused_eval[@]}" "${pd_sigma[@]}" --mode fused \
+  --label "fused, indoor-supervised MVSNet (p.d.)" \
   --json "$out/fused_pd.json" > "$out/fused_pd.txt"
 # The indoor-supervised MVSNet at test time only: its observations fused into the stage-1 DepthNet
 # (no stage 2 with that MVSNet, whose retraining makes the DepthNet worse on validation sequence 05).
-"$bin" evaluate --overwrite "${fusion_pd[@]}" "${fused_eval[@]}" --mode fused --checkpoint "$out/mono/last.pt" \
+"$bin" evaluate --overwrite "${fusion_pd[@]}" "${fused_eval[@]}" "${pd_sigma[@]}" --mode fused \
+  --checkpoint "$out/mono/last.pt" \
   --out-dir "$out/fusion_pd/eval_fused_stage1" --label "fused, indoor-supervised MVSNet, stage-1 DepthNet" \
   --json "$out/fused_pd_stage1.json" > "$out/fused_pd_stage1.txt"
 "$bin" evaluate --overwrite --gt-dir "$gt" --constant-baseline --label "constant (median GT)" --json "$out/constant.json" \

@@ -90,6 +90,11 @@ fusion:
                                      # gains 0.25 (mu - mu0)^2, the even prior/posterior mixture's
                                      # spread. Sequence 01, c = 0 / 0.25 / 1 / 4: AUSE of RMSE 1.29 /
                                      # 1.11 / 1.11 / 1.14, of Abs Rel 0.041 / 0.038 / 0.040 / 0.046
+    reported_sigma: filter           # the filter's posterior std (the paper); gaussian (not in the paper)
+                                     # keeps the DepthNet's unfloored sigma0 in the reported sigma.
+                                     # Validation sequence 05, AUSE of Abs Rel after refinement,
+                                     # filter / gaussian: 0.016 / 0.023 here; 0.070 / 0.062 with the
+                                     # indoor-supervised MVSNet, which the demo runs with gaussian
     photometric_gate: true           # not in the paper: an observation is used only where it
     photometric_margin: 0.0          # explains the neighbouring frames at least as well as the
                                      # prior. Sequence 05, indoor-supervised MVSNet: fused Abs Rel
